@@ -1,0 +1,87 @@
+"""The ``tumbleweed`` command line: ``simulate`` (the main job) and ``verify``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+__all__ = ["main"]
+
+
+class _Bar:
+    """Minimal progress bar on stderr (no dependency)."""
+
+    def __init__(self, label: str, stream=sys.stderr):
+        self.label, self.stream, self.t0 = label, stream, time.perf_counter()
+
+    def __call__(self, progress) -> None:
+        f = progress.fraction
+        n = int(30 * f)
+        el = time.perf_counter() - self.t0
+        eta = el * (1 - f) / f if f > 0 else float("nan")
+        self.stream.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {100 * f:5.1f} % "
+                          f"{progress.rovers_done}/{progress.rovers_total} rovers, {el:5.1f} s, eta {eta:4.0f} s")
+        self.stream.flush()
+
+    def close(self) -> None:
+        self.stream.write("\n")
+
+
+def _simulate(args) -> int:
+    from .environment.terrain import TerrainFileError
+    from .params import ParameterError, load_params
+
+    try:
+        params = load_params(args.params)
+    except ParameterError as exc:
+        print(f"tumbleweed: invalid parameters: {exc}", file=sys.stderr)
+        return 2
+    from .environment.build import build_environment
+    from .metrics.stats import format_table10, swarm_statistics
+    from .montecarlo import simulate
+    from .products import save_products
+
+    try:
+        env = build_environment(params.environment)
+    except (TerrainFileError, OSError) as exc:
+        print(f"tumbleweed: cannot load terrain: {exc}", file=sys.stderr)
+        return 3
+    print(f"terrain: {env[0].name}\nclimate: {env[1].name}", file=sys.stderr)
+    bar = _Bar("simulating")
+    result = simulate(params, environment=env, callback=bar)
+    bar.close()
+    stats = swarm_statistics(result)
+    print(format_table10(stats))
+    print(f"{result.rover_steps:.3e} rover-steps in {result.wall_time_s:.2f} s "
+          f"({result.rover_steps / max(result.wall_time_s, 1e-9) / 1e6:.1f} M rover-steps/s)")
+    paths = save_products(result, args.out, terrain=env[0])
+    for k, v in paths.items():
+        print(f"{k}: {v}")
+    return 0
+
+
+def _verify(args) -> int:
+    from .verification import run_verification
+
+    dts = tuple(float(x) for x in args.dt.split(","))
+    run_verification(dts=dts)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="tumbleweed", description="Tumbleweed Mars rover swarm simulator")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_sim = sub.add_parser("simulate", help="run a swarm Monte Carlo (defaults: the paper's Table 9)")
+    p_sim.add_argument("params", nargs="?", help="parameter file (.json or .yaml); omitted: all defaults")
+    p_sim.add_argument("--out", default="out", help="output directory (default: ./out)")
+    p_sim.set_defaults(func=_simulate)
+    p_ver = sub.add_parser("verify", help="paper tests 1-5: error tables and fitted convergence orders")
+    p_ver.add_argument("--dt", default="1,0.1,0.01,0.001", help="comma-separated step sizes [s]")
+    p_ver.set_defaults(func=_verify)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

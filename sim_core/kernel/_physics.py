@@ -1,0 +1,334 @@
+"""The compiled kernel: unit-free physics of a rover step (paper Section 2.3) and the
+rover-major, thread-parallel swarm loop. SI units throughout.
+
+These functions work on plain floats and arrays; the validated public API is in
+:mod:`sim_core.kernel.single` and :mod:`sim_core.montecarlo`. Everything here is
+``numba.njit(cache=True)`` so a swarm run does no Python work and no allocation per step.
+
+Forces (per unit mass, in the local east-north frame):
+
+* wind (1):      F_W/m = (rho A c_D / 2m) |dv| dv,  dv = v_wind - v
+* gravity (2):   F_G/m = g (sin alpha_e, sin alpha_n)
+* friction (3):  F_F/m = g mu cos(beta), opposite to the velocity, with the static clamp
+
+Integrators:
+
+* ``EULER`` (0) — exactly the paper's scheme, eqs. (4)-(5): explicit drag and gravity, then
+  friction on the speed, clamped at zero; position with the new velocity. First order;
+  explicit drag is unstable for dt > ~2m/(rho A c_D |dv|) (tens of seconds on Mars).
+* ``SEMI_IMPLICIT`` (1, default) — backward Euler in the velocity with the drag coefficient
+  lagged, ``v' (1 + c) + a_F dt v'/|v'| = v + c w + a_G dt`` with ``c = k|w - v| dt/m``; friction
+  acts along v' (which is parallel to the right-hand side), so the static clamp is exact.
+  Unconditionally stable, never overshoots the wind, exact steady state (test 2) for any dt,
+  first order in general and second-order local error when drag and friction are collinear
+  (tests 1 and 2). Position with the trapezoidal mean of old and new velocity.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+EULER = 0
+SEMI_IMPLICIT = 1
+
+DEG = math.pi / 180.0
+# Guard for the east spacing R cos(lat) at the poles: the nearest MOLA row is 0.125 deg away,
+# cos(89.9999 deg) ~ 1.7e-6, so this floor only avoids a division by zero at exactly +-90 deg.
+COSLAT_FLOOR = 1e-9
+
+
+@nb.njit(cache=True, inline="always")
+def step_velocity(ve, vn, we, wn, rho, sin_ae, sin_an, cos_beta, dt, k_area_over_m, g, mu, scheme):
+    """Advance the rover velocity one step. Units: [m/s], [kg/m^3], [s], [m^2/kg], [m/s^2].
+
+    ``k_area_over_m`` = A c_D / (2 m) [m^2/kg]. Returns (ve, vn) at the end of the step.
+    """
+    a_fric = g * mu * cos_beta
+    due = we - ve
+    dun = wn - vn
+    c = k_area_over_m * rho * math.sqrt(due * due + dun * dun)  # drag rate [1/s]
+    if scheme == EULER:
+        v0e = ve + (c * due + g * sin_ae) * dt
+        v0n = vn + (c * dun + g * sin_an) * dt
+        s0 = math.sqrt(v0e * v0e + v0n * v0n)
+        v1 = s0 - a_fric * dt  # eq. (4)
+        if v1 <= 0.0 or s0 == 0.0:  # static clamp
+            return 0.0, 0.0
+        f = v1 / s0  # eq. (5)
+        return v0e * f, v0n * f
+    cdt = c * dt
+    pe = ve + cdt * we + g * sin_ae * dt
+    pn = vn + cdt * wn + g * sin_an * dt
+    sp = math.sqrt(pe * pe + pn * pn)
+    s1 = sp - a_fric * dt
+    if s1 <= 0.0 or sp == 0.0:  # friction can hold the rover: static clamp
+        return 0.0, 0.0
+    f = s1 / (sp * (1.0 + cdt))
+    return pe * f, pn * f
+
+
+@nb.njit(cache=True, inline="always")
+def advance_position(lat, lon, ve, vn, de, dn, radius):
+    """Move by (de, dn) [m] east/north from (lat, lon) [deg]; handle pole crossing and wrap.
+
+    Returns (lat, lon, ve, vn): the velocity is reversed when the rover crosses a pole,
+    because the local east and north axes turn by 180 deg there.
+    """
+    # The paper writes R_lon = R cos(q_lat/(180 pi)); that is a typo for R cos(q_lat pi/180).
+    coslat = math.cos(lat * DEG)
+    if coslat < COSLAT_FLOOR:
+        coslat = COSLAT_FLOOR
+    lat_new = lat + dn * (360.0 / (2.0 * math.pi * radius))
+    lon_new = lon + de * (360.0 / (2.0 * math.pi * radius * coslat))
+    if lat_new > 90.0:
+        lat_new = 180.0 - lat_new
+        lon_new += 180.0
+        ve = -ve
+        vn = -vn
+    elif lat_new < -90.0:
+        lat_new = -180.0 - lat_new
+        lon_new += 180.0
+        ve = -ve
+        vn = -vn
+    # modulo, not a single +-360: near a pole one step can sweep more than a full turn
+    lon_new = lon_new % 360.0
+    return lat_new, lon_new, ve, vn
+
+
+@nb.njit(cache=True, inline="always")
+def _node_gradient(height, i, j, nlat, nlon):
+    """Central-difference height steps (per row, per column) [m] at grid node (i, j)."""
+    jm = (j - 1) % nlon
+    jp = (j + 1) % nlon
+    gc = 0.5 * (float(height[i, jp]) - float(height[i, jm]))
+    if nlat == 1:
+        return 0.0, gc
+    if i == 0:
+        gr = float(height[1, j]) - float(height[0, j])
+    elif i == nlat - 1:
+        gr = float(height[i, j]) - float(height[i - 1, j])
+    else:
+        gr = 0.5 * (float(height[i + 1, j]) - float(height[i - 1, j]))
+    return gr, gc
+
+
+@nb.njit(cache=True, inline="always")
+def terrain_sample(lat, lon, height, tgeom, radius):
+    """Height [m] and slope terms at (lat, lon) [deg] on a MOLA-style grid.
+
+    ``tgeom`` = (lat0, dlat, lon0, dlon, use_constant, sin_ae, sin_an, cos_beta). Returns
+    (h, sin(alpha_e), sin(alpha_n), cos(beta)). Height and gradient are both bilinear
+    interpolations: of the heights, and of the central-difference gradients at the four cell
+    corners. (Differentiating the bilinear height patch instead gives a gradient that jumps
+    at every cell edge; a rover then chatters across valley floors at ~g sin(alpha) dt
+    forever instead of settling where the slope drops below the friction angle.)
+    alpha > 0 means the ground descends toward east/north: tan(alpha_e) = -dh/dx_east;
+    cos(beta) = cos(alpha_e) cos(alpha_n) (the paper's e_n . e_h).
+    """
+    if tgeom[4] != 0.0:
+        return 0.0, tgeom[5], tgeom[6], tgeom[7]
+    nlat = height.shape[0]
+    nlon = height.shape[1]
+    fi = (lat - tgeom[0]) / tgeom[1]
+    if fi < 0.0:
+        fi = 0.0
+    elif fi > nlat - 1.0:
+        fi = nlat - 1.0
+    i0 = int(fi)
+    if i0 > nlat - 2:
+        i0 = max(nlat - 2, 0)
+    i1 = min(i0 + 1, nlat - 1)
+    ti = fi - i0
+    fj = (lon - tgeom[2]) / tgeom[3]
+    j = math.floor(fj)
+    tj = fj - j
+    j0 = int(j) % nlon
+    j1 = (j0 + 1) % nlon
+    w00 = (1.0 - ti) * (1.0 - tj)
+    w01 = (1.0 - ti) * tj
+    w10 = ti * (1.0 - tj)
+    w11 = ti * tj
+    h = (w00 * float(height[i0, j0]) + w01 * float(height[i0, j1])
+         + w10 * float(height[i1, j0]) + w11 * float(height[i1, j1]))
+    r00, c00 = _node_gradient(height, i0, j0, nlat, nlon)
+    r01, c01 = _node_gradient(height, i0, j1, nlat, nlon)
+    r10, c10 = _node_gradient(height, i1, j0, nlat, nlon)
+    r11, c11 = _node_gradient(height, i1, j1, nlat, nlon)
+    dh_di = w00 * r00 + w01 * r01 + w10 * r10 + w11 * r11
+    dh_dj = w00 * c00 + w01 * c01 + w10 * c10 + w11 * c11
+    # metric at the clamped latitude: beyond the outermost row the grid has no data closer
+    # to the pole, so the east spacing stays that of the polar row (32 m at 4 px/deg)
+    coslat = math.cos((tgeom[0] + fi * tgeom[1]) * DEG)
+    if coslat < COSLAT_FLOOR:
+        coslat = COSLAT_FLOOR
+    gx = dh_dj / (tgeom[3] * DEG * radius * coslat)  # dh/dx_east
+    gy = dh_di / (tgeom[1] * DEG * radius)  # dh/dy_north (dlat is signed)
+    # sin(atan(-x)) and cos(atan(x)) without trigonometric calls
+    ie = 1.0 / math.sqrt(1.0 + gx * gx)
+    inn = 1.0 / math.sqrt(1.0 + gy * gy)
+    return h, -gx * ie, -gy * inn, ie * inn
+
+
+@nb.njit(cache=True)
+def terrain_sample_many(lat, lon, height, tgeom, radius):
+    """Vectorised :func:`terrain_sample` over 1-D arrays: (h, sin_ae, sin_an, cos_beta)."""
+    n = lat.shape[0]
+    out = np.empty((4, n))
+    for k in range(n):
+        out[0, k], out[1, k], out[2, k], out[3, k] = terrain_sample(lat[k], lon[k], height, tgeom, radius)
+    return out
+
+
+@nb.njit(cache=True, inline="always")
+def _axis(x, x0, dx, n, cyclic):
+    """Index and weight of x on a regular axis; cyclic axes wrap, others clamp."""
+    if n == 1:
+        return 0, 0, 0.0
+    f = (x - x0) / dx
+    if cyclic:
+        f = f % n
+        i0 = int(f)
+        if i0 >= n:
+            i0 = n - 1
+        return i0, (i0 + 1) % n, f - i0
+    if f <= 0.0:
+        return 0, 1, 0.0
+    if f >= n - 1.0:
+        return n - 2, n - 1, 1.0
+    i0 = int(f)
+    return i0, i0 + 1, f - i0
+
+
+@nb.njit(cache=True, inline="always")
+def climate_sample(ls, ut, lat, lon, fields, cgeom):
+    """Wind (u, v) [m/s] and ln(rho reduced to the areoid) at one place and time.
+
+    ``fields`` is (n_lat, n_lon, n_season, n_ut, 3) float32 holding (u, v, ln rho0): place-major,
+    so a rover that stays in a cell for hours reads the same few kilobytes.
+    ``cgeom`` = (ls0, dls, ut0, dut, lat0, dlat, lon0, dlon). Season [deg Ls] and UT [h] are
+    cyclic, longitude cyclic, latitude clamped. Linear in every axis (ln rho: log-linear rho).
+    """
+    ny, nx, ns, nt = fields.shape[0], fields.shape[1], fields.shape[2], fields.shape[3]
+    s0, s1, ws = _axis(ls, cgeom[0], cgeom[1], ns, True)
+    t0, t1, wt = _axis(ut, cgeom[2], cgeom[3], nt, True)
+    y0, y1, wy = _axis(lat, cgeom[4], cgeom[5], ny, False)
+    x0, x1, wx = _axis(lon, cgeom[6], cgeom[7], nx, True)
+    w00 = (1.0 - ws) * (1.0 - wt)
+    w01 = (1.0 - ws) * wt
+    w10 = ws * (1.0 - wt)
+    w11 = ws * wt
+    u = 0.0
+    v = 0.0
+    q = 0.0
+    for c in range(4):
+        yc = y1 if c & 2 else y0
+        xc = x1 if c & 1 else x0
+        wc = (wy if c & 2 else 1.0 - wy) * (wx if c & 1 else 1.0 - wx)
+        if wc == 0.0:
+            continue
+        a = fields[yc, xc]
+        u += wc * (w00 * a[s0, t0, 0] + w01 * a[s0, t1, 0] + w10 * a[s1, t0, 0] + w11 * a[s1, t1, 0])
+        v += wc * (w00 * a[s0, t0, 1] + w01 * a[s0, t1, 1] + w10 * a[s1, t0, 1] + w11 * a[s1, t1, 1])
+        q += wc * (w00 * a[s0, t0, 2] + w01 * a[s0, t1, 2] + w10 * a[s1, t0, 2] + w11 * a[s1, t1, 2])
+    return u, v, q
+
+
+@nb.njit(cache=True, inline="always")
+def table_value(table, t, table_dt):
+    """Linear interpolation in a regularly sampled table at time t [s]."""
+    x = t / table_dt
+    k = int(x)
+    if k >= table.shape[0] - 1:
+        k = table.shape[0] - 2
+    f = x - k
+    return table[k] + f * (table[k + 1] - table[k])
+
+
+@nb.njit(cache=True)
+def integrate_series(v0e, v0n, we, wn, rho, sin_ae, sin_an, cos_beta, dt, k_area_over_m, g, mu, scheme):
+    """Velocity history of one rover under prescribed per-step forcing arrays (length N).
+
+    Returns (ve, vn) arrays of length N + 1, the velocity at t = 0, dt, ..., N dt.
+    """
+    n = we.shape[0]
+    ve = np.empty(n + 1)
+    vn = np.empty(n + 1)
+    ve[0] = v0e
+    vn[0] = v0n
+    for i in range(n):
+        ve[i + 1], vn[i + 1] = step_velocity(ve[i], vn[i], we[i], wn[i], rho[i], sin_ae[i], sin_an[i],
+                                             cos_beta[i], dt, k_area_over_m, g, mu, scheme)
+    return ve, vn
+
+
+# ---------------------------------------------------------------- swarm propagation
+# Kept in this module on purpose: numba's on-disk cache only notices edits to the file of
+# the cached function, so the swarm loop must live beside the functions it inlines.
+
+# per-rover state columns of the ``state`` array
+S_LAT, S_LON, S_VE, S_VN, S_DIST, S_MOVING, S_VMAX, S_TIME = range(8)
+N_STATE = 8
+
+
+@nb.njit(cache=True, parallel=True)
+def propagate_swarm(state, n_steps, dt, out_every, scheme,
+                    k_area_over_m, g, mu, radius,
+                    height, tgeom, fields, cgeom, inv_scale_height,
+                    ls_tab, ut_tab, table_dt,
+                    out_lat, out_lon):
+    """Advance every rover ``n_steps[r]`` steps of ``dt`` [s] from its ``state`` row.
+
+    state : (n, N_STATE) float64, updated in place: lat [deg], lon [deg], ve, vn [m/s],
+        distance [m], moving time [s], max speed [m/s], elapsed time [s].
+    out_lat, out_lon : (n, n_out) float32, trajectory every ``out_every`` steps; column k
+        holds the position at t = k out_every dt. Columns past a rover's life are untouched.
+    """
+    n = state.shape[0]
+    for r in nb.prange(n):
+        lat = state[r, S_LAT]
+        lon = state[r, S_LON]
+        ve = state[r, S_VE]
+        vn = state[r, S_VN]
+        dist = state[r, S_DIST]
+        moving = state[r, S_MOVING]
+        vmax = state[r, S_VMAX]
+        t = state[r, S_TIME]
+        out_lat[r, 0] = lat
+        out_lon[r, 0] = lon
+        for i in range(n_steps[r]):
+            h, sae, san, cb = terrain_sample(lat, lon, height, tgeom, radius)
+            ls = table_value(ls_tab, t, table_dt)
+            ut = table_value(ut_tab, t, table_dt)
+            we, wn, lnrho0 = climate_sample(ls, ut, lat, lon, fields, cgeom)
+            rho = math.exp(lnrho0 - h * inv_scale_height)  # hydrostatic: rover height vs areoid
+            ve1, vn1 = step_velocity(ve, vn, we, wn, rho, sae, san, cb, dt, k_area_over_m, g, mu, scheme)
+            if scheme == EULER:
+                de = ve1 * dt  # paper: dx = v^i dt
+                dn = vn1 * dt
+            else:
+                de = 0.5 * (ve + ve1) * dt
+                dn = 0.5 * (vn + vn1) * dt
+            speed = math.sqrt(ve1 * ve1 + vn1 * vn1)
+            if speed > 0.0:
+                moving += dt
+                if speed > vmax:
+                    vmax = speed
+            dist += math.sqrt(de * de + dn * dn)
+            lat, lon, ve, vn = advance_position(lat, lon, ve1, vn1, de, dn, radius)
+            t += dt
+            if (i + 1) % out_every == 0:
+                k = (i + 1) // out_every
+                if k < out_lat.shape[1]:
+                    out_lat[r, k] = lat
+                    out_lon[r, k] = lon
+        state[r, S_LAT] = lat
+        state[r, S_LON] = lon
+        state[r, S_VE] = ve
+        state[r, S_VN] = vn
+        state[r, S_DIST] = dist
+        state[r, S_MOVING] = moving
+        state[r, S_VMAX] = vmax
+        state[r, S_TIME] = t

@@ -1,0 +1,344 @@
+"""Result writers: JSON summaries, CF-1.8 trajectory NetCDF files and track maps.
+
+Every writer is atomic: the content goes to a temporary file in the target
+directory, which is flushed, fsync'ed and then moved over the target with
+:func:`os.replace`.  On any exception the temporary file is removed, so a
+failed write never leaves a partial result, and a pre-existing file at the
+target path is left untouched.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as _dt
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = [
+    "DEFAULT_TIME_EPOCH",
+    "plot_track_map",
+    "split_track_segments",
+    "write_json",
+    "write_trajectories_netcdf",
+]
+
+#: Nominal reference epoch of the CF time axis when no real start date is given.
+DEFAULT_TIME_EPOCH = "2000-01-01 00:00:00"
+_RESERVED_ATTRS = ("Conventions", "featureType")
+_PerVar = Mapping[str, tuple[ArrayLike, str, str]]
+
+
+@contextlib.contextmanager
+def _atomic_path(path: str | os.PathLike[str]) -> Iterator[str]:
+    """Yield a temporary path next to ``path``; move it onto ``path`` on success."""
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or ".")
+    os.close(fd)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    with contextlib.suppress(OSError):  # persist the rename itself (POSIX only)
+        dfd = os.open(target.parent or ".", os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+
+
+def _jsonable(obj: Any) -> Any:
+    """Recursively convert numpy / dataclass / Path objects; non-finite floats to None."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        obj = dataclasses.asdict(obj)
+    if isinstance(obj, Mapping):
+        return {str(_jsonable(k)): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def write_json(path: str | os.PathLike[str], obj: Any) -> None:
+    """Write ``obj`` as strict JSON (indent 2, sorted keys), atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target file.
+    obj : Any
+        JSON-like structure; numpy scalars/arrays, dataclasses and paths are
+        converted, NaN and +/-inf become ``null``.
+    """
+    text = json.dumps(_jsonable(obj), indent=2, sort_keys=True, allow_nan=False) + "\n"
+    with _atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+
+
+def _attr_value(name: str, value: Any) -> Any:
+    """Validate/convert one global attribute value for netCDF4."""
+    if isinstance(value, (bool, np.bool_)):
+        return np.int8(value)
+    if isinstance(value, (str, int, float, np.integer, np.floating)):
+        return value
+    if isinstance(value, (Mapping, list, tuple)):
+        return json.dumps(_jsonable(value), sort_keys=True, allow_nan=False)
+    raise TypeError(f"global attribute {name!r}: unsupported type {type(value).__name__}")
+
+
+def write_trajectories_netcdf(
+    path: str | os.PathLike[str],
+    *,
+    time_s: ArrayLike,
+    lat_deg: ArrayLike,
+    lon_deg: ArrayLike,
+    rover_id: ArrayLike,
+    per_rover: _PerVar,
+    global_attrs: Mapping[str, Any],
+    per_obs: _PerVar | None = None,
+    start_utc: str | None = None,
+) -> None:
+    """Write rover tracks as a CF-1.8 DSG file (featureType trajectory), atomically.
+
+    Uses the *incomplete multidimensional array* representation: dimensions
+    ``trajectory`` and ``obs``; ``lat``/``lon``/``time`` are ``(trajectory, obs)``
+    and are NaN (``_FillValue``) after each rover's last valid fix.
+
+    Time: CF requires ``<unit> since <date>``, so ``time`` is written as
+    ``seconds since <start_utc>`` (``calendar = "standard"``).  Without
+    ``start_utc`` the nominal epoch :data:`DEFAULT_TIME_EPOCH` is used and the
+    values are simply elapsed seconds since simulation start (documented in the
+    variable ``comment`` and the global ``time_coverage_duration``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target ``.nc`` file (NETCDF4 format, zlib + shuffle).
+    time_s : array_like, shape (n_obs,)
+        Output times [s] since simulation start, strictly increasing.
+    lat_deg, lon_deg : array_like, shape (n_rovers, n_obs)
+        Planetocentric latitude [deg N] and east longitude [deg E]; NaN padding.
+    rover_id : array_like of int, shape (n_rovers,)
+        Rover identifiers (``trajectory`` variable, ``cf_role = trajectory_id``).
+    per_rover : mapping
+        ``name -> (values (n_rovers,), units, long_name)`` instance variables.
+    global_attrs : mapping
+        Extra global attributes (str/number; mappings/lists are JSON-encoded).
+        May override ``title``/``history``/``source``, not ``Conventions``/``featureType``.
+    per_obs : mapping, optional
+        ``name -> (values (n_rovers, n_obs), units, long_name)`` data variables,
+        written with ``coordinates = "time lat lon"``.
+    start_utc : str, optional
+        ISO-8601 UTC date/time of simulation start, e.g. ``"2030-05-01T12:00:00"``.
+
+    Raises
+    ------
+    ValueError
+        On inconsistent shapes (the message names the offending variable).
+    """
+    t = np.asarray(time_s, dtype=np.float64)
+    lat = np.asarray(lat_deg, dtype=np.float32)
+    lon = np.asarray(lon_deg, dtype=np.float32)
+    ids = np.asarray(rover_id)
+    if t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("time_s must be 1-D, finite and strictly increasing")
+    shape = (ids.size, t.size)
+    for name, arr in (("lat_deg", lat), ("lon_deg", lon)):
+        if arr.shape != shape:
+            raise ValueError(f"{name} has shape {arr.shape}, expected {shape}")
+    if ids.ndim != 1 or not np.issubdtype(ids.dtype, np.integer) or np.any(np.abs(ids) >= 2**31 - 1):
+        raise ValueError("rover_id must be a 1-D array of int32-range integers")
+    epoch = DEFAULT_TIME_EPOCH
+    if start_utc is not None:
+        start = _dt.datetime.fromisoformat(start_utc.replace("Z", "+00:00"))
+        if start.tzinfo is not None:
+            start = start.astimezone(_dt.timezone.utc)
+        epoch = start.strftime("%Y-%m-%d %H:%M:%S")
+    valid = np.isfinite(lat) & np.isfinite(lon)
+    n_valid = np.where(valid.any(axis=1), shape[1] - np.argmax(valid[:, ::-1], axis=1), 0)
+    time2d = np.where(np.arange(shape[1]) < n_valid[:, None], t, np.nan)
+    comp = {"zlib": True, "shuffle": True, "complevel": 4}
+    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+    import netCDF4
+
+    with _atomic_path(path) as tmp, netCDF4.Dataset(tmp, "w", format="NETCDF4") as ds:
+        ds.createDimension("trajectory", shape[0])
+        ds.createDimension("obs", shape[1])
+        v = ds.createVariable("trajectory", "i4", ("trajectory",), **comp)
+        v.setncatts({"cf_role": "trajectory_id", "long_name": "rover identifier"})
+        v[:] = ids
+        v = ds.createVariable("time", "f8", ("trajectory", "obs"), fill_value=np.nan, **comp)
+        v.setncatts({"standard_name": "time", "long_name": "time", "units": f"seconds since {epoch}",
+                     "calendar": "standard",
+                     "comment": "elapsed time since simulation start"
+                     + ("" if start_utc else f" (nominal epoch {epoch}, not a real date)")})
+        v[:] = time2d
+        for name, arr, std, units in (("lat", lat, "latitude", "degrees_north"),
+                                      ("lon", lon, "longitude", "degrees_east")):
+            v = ds.createVariable(name, "f4", ("trajectory", "obs"), fill_value=np.float32(np.nan), **comp)
+            v.setncatts({"standard_name": std, "long_name": std, "units": units})
+            v[:] = arr
+        for group, dims, coords in ((per_rover, ("trajectory",), None),
+                                    (per_obs or {}, ("trajectory", "obs"), "time lat lon")):
+            for name, (values, units, long_name) in group.items():
+                arr = np.asarray(values)
+                if arr.shape != shape[: len(dims)]:
+                    raise ValueError(f"variable {name!r} has shape {arr.shape}, expected {shape[:len(dims)]}")
+                if arr.dtype == np.bool_:
+                    arr = arr.astype(np.int8)
+                fill = np.nan if np.issubdtype(arr.dtype, np.floating) else None
+                v = ds.createVariable(name, arr.dtype, dims, fill_value=fill, **comp)
+                v.setncatts({"units": units, "long_name": long_name})
+                if coords:
+                    v.coordinates = coords
+                v[:] = arr
+        attrs: dict[str, Any] = {
+            "title": "Tumbleweed rover swarm trajectories",
+            "source": "tumbleweed-swarm Monte Carlo simulator (sim_core)",
+            "history": f"{now} created by sim_core.output.write_trajectories_netcdf",
+            "time_coverage_duration": f"PT{t[-1] - t[0]:g}S" if t.size else "PT0S",
+        }
+        for key, value in global_attrs.items():
+            if key in _RESERVED_ATTRS:
+                raise ValueError(f"global attribute {key!r} is reserved")
+            attrs[key] = _attr_value(key, value)
+        ds.setncatts({"Conventions": "CF-1.8", "featureType": "trajectory", **attrs})
+
+
+def split_track_segments(
+    lat: ArrayLike, lon: ArrayLike, max_dlon_deg: float = 90.0
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Split one track into drawable pieces for an equirectangular 0-360 map.
+
+    Longitudes are wrapped to [0, 360).  The track is broken at NaNs and where
+    consecutive fixes differ by more than ``max_dlon_deg`` in longitude: a wrap
+    across 0/360 (jump ~360) or a pole crossing (jump ~180, which a "> 180"
+    rule would miss half of the time).
+
+    Parameters
+    ----------
+    lat, lon : array_like, shape (n,)
+        Latitude [deg N] and longitude [deg E] of one track.
+    max_dlon_deg : float
+        Longitude jump [deg] above which the line is broken.
+
+    Returns
+    -------
+    list of (ndarray, ndarray)
+        ``(lat, lon)`` pieces with at least one point each.
+    """
+    la = np.asarray(lat, dtype=np.float64).ravel()
+    lo = np.mod(np.asarray(lon, dtype=np.float64).ravel(), 360.0)
+    ok = np.isfinite(la) & np.isfinite(lo)
+    brk = np.zeros(la.size, dtype=bool)
+    brk[1:] = ~ok[:-1] | (np.abs(np.diff(lo)) > max_dlon_deg)
+    pieces = []
+    for idx in np.split(np.arange(la.size), np.flatnonzero(brk)):
+        idx = idx[ok[idx]]
+        if idx.size:
+            pieces.append((la[idx], lo[idx]))
+    return pieces
+
+
+def plot_track_map(
+    path: str | os.PathLike[str],
+    *,
+    height_m: ArrayLike,
+    lat0_deg: float,
+    dlat_deg: float,
+    lon0_deg: float,
+    dlon_deg: float,
+    lat_deg: ArrayLike,
+    lon_deg: ArrayLike,
+    title: str = "",
+    dpi: int = 120,
+) -> None:
+    """Draw rover tracks over a topography grid as a PNG map, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target PNG file.
+    height_m : array_like, shape (n_lat, n_lon)
+        Height above the areoid [m]; row ``i`` centred at ``lat0_deg + i*dlat_deg``,
+        column ``j`` at ``lon0_deg + j*dlon_deg`` (either step may be negative).
+    lat0_deg, dlat_deg, lon0_deg, dlon_deg : float
+        Grid geometry [deg].
+    lat_deg, lon_deg : array_like, shape (n_rovers, n_obs) or (n_obs,)
+        Tracks [deg N, deg E], NaN-padded.
+    title : str
+        Figure title.
+    dpi : int
+        Output resolution [dots per inch].
+    """
+    from matplotlib import colormaps
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import LineCollection
+    from matplotlib.figure import Figure
+
+    h = np.asarray(height_m, dtype=np.float64)
+    if dlat_deg > 0:  # normalise to rows N->S, columns W->E
+        h, lat0_deg, dlat_deg = h[::-1], lat0_deg + (h.shape[0] - 1) * dlat_deg, -dlat_deg
+    if dlon_deg < 0:
+        h, lon0_deg, dlon_deg = h[:, ::-1], lon0_deg + (h.shape[1] - 1) * dlon_deg, -dlon_deg
+    if abs(h.shape[1] * dlon_deg - 360.0) < 0.5 * dlon_deg:  # global grid: start at 0 E
+        centres = np.mod(lon0_deg + dlon_deg * np.arange(h.shape[1]), 360.0)
+        k = int(np.argmin(centres))
+        h, lon0_deg = np.roll(h, -k, axis=1), centres[k]
+    else:
+        lon0_deg = lon0_deg % 360.0
+    step = max(1, math.ceil(h.shape[1] / 1440))
+    h, dlat_deg, dlon_deg = h[::step, ::step], dlat_deg * step, dlon_deg * step
+    extent = (lon0_deg - dlon_deg / 2, lon0_deg + (h.shape[1] - 0.5) * dlon_deg,
+              lat0_deg + (h.shape[0] - 0.5) * dlat_deg, lat0_deg - dlat_deg / 2)
+
+    fig = Figure(figsize=(12, 6.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    im = ax.imshow(h / 1000.0, extent=extent, origin="upper", cmap="gray", interpolation="nearest")
+    fig.colorbar(im, ax=ax, shrink=0.8, pad=0.01).set_label("Height above areoid [km]")
+
+    lats, lons = np.atleast_2d(lat_deg), np.atleast_2d(lon_deg)
+    cmap = colormaps["tab10"]
+    segs, cols, starts, ends = [], [], [], []
+    for r, (la, lo) in enumerate(zip(lats, lons)):
+        pieces = split_track_segments(la, lo)
+        if not pieces:
+            continue
+        segs += [np.column_stack((p_lo, p_la)) for p_la, p_lo in pieces]
+        cols += [cmap(r % 10)] * len(pieces)
+        starts.append((pieces[0][1][0], pieces[0][0][0]))
+        ends.append((pieces[-1][1][-1], pieces[-1][0][-1]))
+    ax.add_collection(LineCollection(segs, colors=cols, linewidths=0.9))
+    if starts:
+        s, e = np.array(starts), np.array(ends)
+        ax.scatter(s[:, 0], s[:, 1], s=18, facecolors="none", edgecolors="lime", linewidths=1.0,
+                   label="start", zorder=3, clip_on=False)
+        ax.scatter(e[:, 0], e[:, 1], s=22, marker="x", c="red", linewidths=1.2, label="end",
+                   zorder=3, clip_on=False)
+        ax.legend(loc="lower left", fontsize="small", framealpha=0.8)
+    ax.set(xlim=(0, 360), ylim=(-90, 90), xticks=np.arange(0, 361, 30), yticks=np.arange(-90, 91, 30),
+           xlabel="East longitude [deg]", ylabel="Latitude [deg]", title=title, aspect="equal")
+    with _atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)

@@ -1,0 +1,58 @@
+"""Result products of a run: statistics JSON, CF trajectories netCDF and the track map PNG."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .environment.terrain import TerrainGrid, builtin_terrain
+from .metrics.stats import per_rover_table, swarm_statistics
+from .output import plot_track_map, write_json, write_trajectories_netcdf
+from .params import to_dict
+
+__all__ = ["save_products", "PRODUCT_FILES"]
+
+PRODUCT_FILES = {"stats": "stats.json", "trajectories": "trajectories.nc", "map": "map.png"}
+
+
+def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None) -> dict[str, str]:
+    """Write ``stats.json``, ``trajectories.nc`` and ``map.png`` into ``out_dir``.
+
+    Each file is written atomically; returns {product: path}. The map is drawn over
+    ``terrain`` (the built-in MOLA grid for a uniform environment, which has no relief).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stats = swarm_statistics(result)
+    p = result.params
+    doc = {"statistics": stats, "parameters": to_dict(p), "seed": p.seed,
+           "wall_time_s": result.wall_time_s, "completed": result.completed,
+           "provenance": result.provenance}
+    paths = {k: str(out / v) for k, v in PRODUCT_FILES.items()}
+    write_json(paths["stats"], doc)
+    table = per_rover_table(result)
+    units = {"distance_km": "km", "lifetime_sols": "sol", "mean_speed_elapsed_ms": "m s-1",
+             "mean_speed_moving_ms": "m s-1", "max_speed_ms": "m s-1", "moving_fraction": "1"}
+    from .metrics.stats import DEFINITIONS
+
+    per_rover = {k: (np.asarray(v, dtype=float), units[k], DEFINITIONS[k]) for k, v in table.items()}
+    per_rover["lat0_deg"] = (result.lat0_deg, "degrees_north", "spawn latitude")
+    per_rover["lon0_deg"] = (result.lon0_deg, "degrees_east", "spawn east longitude")
+    write_trajectories_netcdf(
+        paths["trajectories"], time_s=result.time_s, lat_deg=result.track_lat_deg, lon_deg=result.track_lon_deg,
+        rover_id=result.rover_index, per_rover=per_rover,
+        global_attrs={"title": "Tumbleweed swarm trajectories", "source": f"sim_core {result.provenance.get('sim_core_version')}",
+                      "parameters_json": json.dumps(to_dict(p), sort_keys=True), "seed": int(p.seed),
+                      "terrain": str(result.provenance.get("terrain")), "climate": str(result.provenance.get("climate"))},
+        start_utc=p.mission.start.utc,
+    )
+    relief = terrain if terrain is not None and terrain.height_m.size > 1 else builtin_terrain()
+    plot_track_map(paths["map"], height_m=relief.height_m, lat0_deg=relief.lat0_deg, dlat_deg=relief.dlat_deg,
+                   lon0_deg=relief.lon0_deg, dlon_deg=relief.dlon_deg, lat_deg=result.track_lat_deg,
+                   lon_deg=result.track_lon_deg,
+                   title=f"{p.mission.n_rovers} rovers, {p.mission.lifetime.model} lifetime "
+                         f"{p.mission.lifetime.mean_sols:g} sols, seed {p.seed}")
+    return paths
