@@ -25,7 +25,7 @@ from .kernel._physics import EULER, SEMI_IMPLICIT
 from .kernel._physics import N_STATE, S_DIST, S_LAT, S_LON, S_MOVING, S_TIME, S_VMAX, propagate_swarm
 from .params import SimulationParams, validate
 
-__all__ = ["Progress", "SwarmResult", "initial_conditions", "simulate", "simulate_chunk", "kernel_inputs"]
+__all__ = ["Progress", "SwarmResult", "initial_conditions", "simulate", "simulate_chunk", "kernel_inputs", "merge_results"]
 
 SCHEMES = {"euler": EULER, "semi_implicit": SEMI_IMPLICIT}
 #: Sampling step of the Ls / UT tables the kernel interpolates [s].
@@ -229,3 +229,32 @@ def simulate(params: SimulationParams, *, environment: tuple[TerrainGrid, Climat
         ``callback(Progress)`` after each batch of rovers; raise ``StopIteration`` to stop.
     """
     return simulate_chunk(params, 0, params.mission.n_rovers, environment=environment, callback=callback)
+
+
+_PER_ROVER = ("rover_index", "lat0_deg", "lon0_deg", "lifetime_s", "lat_deg", "lon_deg",
+              "distance_m", "moving_time_s", "max_speed_ms")
+
+
+def merge_results(parts: list[SwarmResult]) -> SwarmResult:
+    """Combine chunk results of one run into the result of the whole run.
+
+    Chunks may arrive in any order; they are sorted by rover index. The merged result equals
+    the one-process result exactly (chunks of one run share the time axis).
+    """
+    if not parts:
+        raise ValueError("merge_results needs at least one chunk")
+    parts = sorted(parts, key=lambda r: int(r.rover_index[0]))
+    idx = np.concatenate([r.rover_index for r in parts])
+    if np.any(np.diff(idx) != 1):
+        raise ValueError("chunks overlap or leave gaps in the rover indices")
+    n_obs = {r.time_s.size for r in parts}
+    if len(n_obs) != 1:
+        raise ValueError("chunks have different trajectory time axes")
+    cat = {k: np.concatenate([getattr(r, k) for r in parts]) for k in _PER_ROVER}
+    return SwarmResult(
+        params=parts[0].params, **cat, time_s=parts[0].time_s,
+        track_lat_deg=np.concatenate([r.track_lat_deg for r in parts]),
+        track_lon_deg=np.concatenate([r.track_lon_deg for r in parts]),
+        rover_steps=sum(r.rover_steps for r in parts), wall_time_s=sum(r.wall_time_s for r in parts),
+        completed=all(r.completed for r in parts), provenance=dict(parts[0].provenance),
+    )

@@ -36,6 +36,7 @@ __all__ = [
     "to_dict",
     "load_params",
     "validate",
+    "parameter_schema",
 ]
 
 
@@ -48,6 +49,16 @@ class ParameterError(ValueError):
         self.message = message
 
 
+def _f(default=dataclasses.MISSING, *, unit: str = "-", doc: str = "", gt=None, ge=None, lt=None, le=None,
+       choices: tuple | None = None, factory=None):
+    """A parameter field: bounds, unit and description live here once, for validation,
+    the service's request schema and the Capella mapping alike."""
+    md = {"unit": unit, "doc": doc, "gt": gt, "ge": ge, "lt": lt, "le": le, "choices": choices}
+    if factory is not None:
+        return field(default_factory=factory, metadata=md)
+    return field(default=default, metadata=md)
+
+
 @dataclass(frozen=True)
 class RoverDesign:
     """Tumbleweed rover design.
@@ -58,10 +69,10 @@ class RoverDesign:
     rolling_friction : rolling-friction coefficient mu [-] (paper: 10x smooth-ground value).
     """
 
-    mass_kg: float = 20.0
-    radius_m: float = 2.5
-    drag_coefficient: float = 1.3
-    rolling_friction: float = 0.05
+    mass_kg: float = _f(20.0, unit="kg", doc="total rover mass m", gt=0, le=1e4)
+    radius_m: float = _f(2.5, unit="m", doc="active aerodynamic radius r (A = pi r^2)", gt=0, le=100)
+    drag_coefficient: float = _f(1.3, doc="aerodynamic drag coefficient c_D", ge=0, le=10)
+    rolling_friction: float = _f(0.05, doc="rolling-friction coefficient mu", ge=0, le=10)
 
     @property
     def area_m2(self) -> float:
@@ -79,9 +90,9 @@ class Lifetime:
     weibull_shape : Weibull shape k [-] (only for ``weibull``).
     """
 
-    model: Literal["fixed", "exponential", "weibull"] = "fixed"
-    mean_sols: float = 80.0
-    weibull_shape: float = 1.5
+    model: Literal["fixed", "exponential", "weibull"] = _f("fixed", doc="lifetime distribution", choices=("fixed", "exponential", "weibull"))
+    mean_sols: float = _f(80.0, unit="sol", doc="fixed or mean mobile lifetime", gt=0, le=1e5)
+    weibull_shape: float = _f(1.5, doc="Weibull shape k (model weibull)", gt=0, le=100)
 
 
 @dataclass(frozen=True)
@@ -96,13 +107,13 @@ class Spawn:
     azimuth_deg : azimuth of the major axis, clockwise from north [deg].
     """
 
-    model: Literal["uniform", "points", "landing_site"] = "uniform"
-    points: tuple[tuple[float, float], ...] = ()
-    lat_deg: float = 0.0
-    lon_deg: float = 0.0
-    semi_major_km: float = 50.0
-    semi_minor_km: float = 20.0
-    azimuth_deg: float = 0.0
+    model: Literal["uniform", "points", "landing_site"] = _f("uniform", doc="spawn model", choices=("uniform", "points", "landing_site"))
+    points: tuple[tuple[float, float], ...] = _f((), unit="deg", doc="spawn points [[lat_deg, lon_deg], ...] (model points)")
+    lat_deg: float = _f(0.0, unit="deg", doc="landing-site latitude (north positive)", ge=-90, le=90)
+    lon_deg: float = _f(0.0, unit="deg", doc="landing-site east longitude", ge=-360, le=360)
+    semi_major_km: float = _f(50.0, unit="km", doc="1-sigma semi-major axis of the landing ellipse", ge=0, le=1e4)
+    semi_minor_km: float = _f(20.0, unit="km", doc="1-sigma semi-minor axis of the landing ellipse", ge=0, le=1e4)
+    azimuth_deg: float = _f(0.0, unit="deg", doc="azimuth of the major axis, clockwise from north", ge=-360, le=360)
 
 
 @dataclass(frozen=True)
@@ -114,9 +125,9 @@ class StartTime:
     utc : start instant, ISO 8601 UTC (overrides ls_deg/mars_year when given).
     """
 
-    ls_deg: float = 0.0
-    mars_year: int = 37
-    utc: str | None = None
+    ls_deg: float = _f(0.0, unit="deg", doc="areocentric solar longitude Ls at start", ge=0, lt=360)
+    mars_year: int = _f(37, doc="Mars year of the start (Clancy et al. numbering)", ge=-100, le=1000)
+    utc: str | None = _f(None, doc="start instant, ISO 8601 UTC (overrides ls_deg/mars_year)")
 
 
 @dataclass(frozen=True)
@@ -130,11 +141,11 @@ class Mission:
     duration_sols : simulated span [sol]; ``None`` runs until the last rover's lifetime ends.
     """
 
-    n_rovers: int = 100
-    lifetime: Lifetime = field(default_factory=Lifetime)
-    spawn: Spawn = field(default_factory=Spawn)
-    start: StartTime = field(default_factory=StartTime)
-    duration_sols: float | None = None
+    n_rovers: int = _f(100, doc="number of rovers in the swarm", ge=1, le=10_000_000)
+    lifetime: Lifetime = _f(factory=Lifetime)
+    spawn: Spawn = _f(factory=Spawn)
+    start: StartTime = _f(factory=StartTime)
+    duration_sols: float | None = _f(None, unit="sol", doc="simulated span; null = until the last lifetime ends", gt=0, le=1e5)
 
 
 @dataclass(frozen=True)
@@ -147,11 +158,11 @@ class UniformEnvironment:
         the ground descends toward east/north (gravity pushes that way).
     """
 
-    wind_east_ms: float = 0.0
-    wind_north_ms: float = 0.0
-    density_kgm3: float = 0.0070872
-    slope_east_rad: float = 0.0
-    slope_north_rad: float = 0.0
+    wind_east_ms: float = _f(0.0, unit="m/s", doc="uniform wind, east component", ge=-200, le=200)
+    wind_north_ms: float = _f(0.0, unit="m/s", doc="uniform wind, north component", ge=-200, le=200)
+    density_kgm3: float = _f(0.0070872, unit="kg/m^3", doc="uniform air density", ge=0, le=100)
+    slope_east_rad: float = _f(0.0, unit="rad", doc="uniform ground angle alpha_e (> 0: descends toward east)", gt=-1.5707963, lt=1.5707963)
+    slope_north_rad: float = _f(0.0, unit="rad", doc="uniform ground angle alpha_n (> 0: descends toward north)", gt=-1.5707963, lt=1.5707963)
 
 
 @dataclass(frozen=True)
@@ -166,10 +177,12 @@ class Environment:
     uniform : constants for ``kind = uniform``.
     """
 
-    kind: Literal["mars", "uniform"] = "mars"
-    terrain: str = "builtin"
-    climate: str = "reference"
-    uniform: UniformEnvironment = field(default_factory=UniformEnvironment)
+    kind: Literal["mars", "uniform"] = _f("mars", doc="environment kind", choices=("mars", "uniform"))
+    terrain: str = _f("builtin", doc="'builtin' (MOLA MEGDR 4 px/deg) or a MEGDR .lbl/.img or mola32.nc path")
+    climate: str = _f("reference", doc="reference | reference-dust-storm | mcd", choices=("reference", "reference-dust-storm", "mcd"))
+    mcd_dir: str | None = _f(None, doc="Mars Climate Database data directory (climate mcd)")
+    mcd_scenario: str = _f("clim", doc="MCD scenario: clim, strm (dust storm, Ls >= 180), warm, cold, MY24..MY35")
+    uniform: UniformEnvironment = _f(factory=UniformEnvironment)
 
 
 @dataclass(frozen=True)
@@ -182,29 +195,29 @@ class Numerics:
     output_interval_s : spacing of stored trajectory points [s] (rounded to a multiple of dt_s).
     """
 
-    integrator: Literal["semi_implicit", "euler"] = "semi_implicit"
-    dt_s: float = 20.0
-    output_interval_s: float = 600.0
+    integrator: Literal["semi_implicit", "euler"] = _f("semi_implicit", doc="time integrator", choices=("semi_implicit", "euler"))
+    dt_s: float = _f(20.0, unit="s", doc="time step", gt=0, le=3600)
+    output_interval_s: float = _f(600.0, unit="s", doc="spacing of stored trajectory points", gt=0, le=1e7)
 
 
 @dataclass(frozen=True)
 class Planet:
     """gravity_ms2 : surface gravity g [m/s^2]; radius_m : planetary radius R [m]."""
 
-    gravity_ms2: float = MARS_GRAVITY_MS2
-    radius_m: float = MARS_RADIUS_M
+    gravity_ms2: float = _f(MARS_GRAVITY_MS2, unit="m/s^2", doc="surface gravity g", gt=0, le=100)
+    radius_m: float = _f(MARS_RADIUS_M, unit="m", doc="planetary radius R", gt=1e3, le=1e9)
 
 
 @dataclass(frozen=True)
 class SimulationParams:
     """All parameters of one Monte Carlo run; ``seed`` is the root seed (non-negative int)."""
 
-    rover: RoverDesign = field(default_factory=RoverDesign)
-    mission: Mission = field(default_factory=Mission)
-    environment: Environment = field(default_factory=Environment)
-    numerics: Numerics = field(default_factory=Numerics)
-    planet: Planet = field(default_factory=Planet)
-    seed: int = 0
+    rover: RoverDesign = _f(factory=RoverDesign)
+    mission: Mission = _f(factory=Mission)
+    environment: Environment = _f(factory=Environment)
+    numerics: Numerics = _f(factory=Numerics)
+    planet: Planet = _f(factory=Planet)
+    seed: int = _f(0, doc="root random seed", ge=0, lt=2**63)
 
 
 # ---------------------------------------------------------------- dict <-> dataclass
@@ -298,79 +311,68 @@ def load_params(path: str | os.PathLike | None) -> SimulationParams:
 
 # ---------------------------------------------------------------- validation
 
-def _check(path: str, value: float, *, gt: float | None = None, ge: float | None = None,
-           le: float | None = None, lt: float | None = None) -> None:
-    if value is None or not math.isfinite(value):
-        raise ParameterError(path, f"must be a finite number, got {value!r}")
-    if gt is not None and not value > gt:
-        raise ParameterError(path, f"must be > {gt}, got {value!r}")
-    if ge is not None and not value >= ge:
-        raise ParameterError(path, f"must be >= {ge}, got {value!r}")
-    if le is not None and not value <= le:
-        raise ParameterError(path, f"must be <= {le}, got {value!r}")
-    if lt is not None and not value < lt:
-        raise ParameterError(path, f"must be < {lt}, got {value!r}")
+def _walk(obj, prefix: str = ""):
+    """Yield (dotted name, dataclass field, value) for every leaf parameter."""
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        name = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(v):
+            yield from _walk(v, name + ".")
+        else:
+            yield name, f, v
 
 
-def _choice(path: str, value: str, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise ParameterError(path, f"must be one of {', '.join(allowed)}; got {value!r}")
+def _check_leaf(name: str, f, v) -> None:
+    md = f.metadata
+    if md.get("choices") is not None:
+        if v not in md["choices"]:
+            raise ParameterError(name, f"must be one of {', '.join(map(str, md['choices']))}; got {v!r}")
+        return
+    if v is None or isinstance(v, (str, tuple)):
+        return
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ParameterError(name, f"must be a finite number, got {v!r}")
+    for key, ok, word in (("gt", lambda a, b: a > b, ">"), ("ge", lambda a, b: a >= b, ">="),
+                          ("lt", lambda a, b: a < b, "<"), ("le", lambda a, b: a <= b, "<=")):
+        bound = md.get(key)
+        if bound is not None and not ok(v, bound):
+            raise ParameterError(name, f"must be {word} {bound}, got {v!r}")
 
 
 def validate(p: SimulationParams) -> SimulationParams:
     """Check every parameter's range; raise :class:`ParameterError` naming the first bad one."""
-    r = p.rover
-    _check("rover.mass_kg", r.mass_kg, gt=0)
-    _check("rover.radius_m", r.radius_m, gt=0, le=100)
-    _check("rover.drag_coefficient", r.drag_coefficient, ge=0, le=10)
-    _check("rover.rolling_friction", r.rolling_friction, ge=0, le=10)
-    m = p.mission
-    if not 1 <= m.n_rovers <= 10_000_000:
-        raise ParameterError("mission.n_rovers", f"must be between 1 and 10000000, got {m.n_rovers}")
-    _choice("mission.lifetime.model", m.lifetime.model, ("fixed", "exponential", "weibull"))
-    _check("mission.lifetime.mean_sols", m.lifetime.mean_sols, gt=0, le=1e5)
-    _check("mission.lifetime.weibull_shape", m.lifetime.weibull_shape, gt=0, le=100)
-    s = m.spawn
-    _choice("mission.spawn.model", s.model, ("uniform", "points", "landing_site"))
+    for name, f, v in _walk(p):
+        _check_leaf(name, f, v)
+    s = p.mission.spawn
     if s.model == "points" and not s.points:
         raise ParameterError("mission.spawn.points", "must list at least one [lat_deg, lon_deg] for model 'points'")
     for i, (lat, lon) in enumerate(s.points):
-        _check(f"mission.spawn.points[{i}].lat_deg", lat, ge=-90, le=90)
-        _check(f"mission.spawn.points[{i}].lon_deg", lon, ge=-360, le=360)
-    _check("mission.spawn.lat_deg", s.lat_deg, ge=-90, le=90)
-    _check("mission.spawn.lon_deg", s.lon_deg, ge=-360, le=360)
-    _check("mission.spawn.semi_major_km", s.semi_major_km, ge=0, le=1e4)
-    _check("mission.spawn.semi_minor_km", s.semi_minor_km, ge=0, le=1e4)
-    _check("mission.spawn.azimuth_deg", s.azimuth_deg, ge=-360, le=360)
-    _check("mission.start.ls_deg", m.start.ls_deg, ge=0, lt=360)
-    if not -100 <= m.start.mars_year <= 1000:
-        raise ParameterError("mission.start.mars_year", f"must be between -100 and 1000, got {m.start.mars_year}")
-    if m.start.utc is not None:
+        if not (math.isfinite(lat) and -90 <= lat <= 90):
+            raise ParameterError(f"mission.spawn.points[{i}].lat_deg", f"must be within [-90, 90], got {lat!r}")
+        if not (math.isfinite(lon) and -360 <= lon <= 360):
+            raise ParameterError(f"mission.spawn.points[{i}].lon_deg", f"must be within [-360, 360], got {lon!r}")
+    if p.mission.start.utc is not None:
         from datetime import datetime
 
         try:
-            datetime.fromisoformat(m.start.utc.replace("Z", "+00:00"))
+            datetime.fromisoformat(p.mission.start.utc.replace("Z", "+00:00"))
         except ValueError:
-            raise ParameterError("mission.start.utc", f"not an ISO 8601 date: {m.start.utc!r}") from None
-    if m.duration_sols is not None:
-        _check("mission.duration_sols", m.duration_sols, gt=0, le=1e5)
+            raise ParameterError("mission.start.utc", f"not an ISO 8601 date: {p.mission.start.utc!r}") from None
     e = p.environment
-    _choice("environment.kind", e.kind, ("mars", "uniform"))
-    _choice("environment.climate", e.climate, ("reference", "reference-dust-storm"))
     if not e.terrain:
         raise ParameterError("environment.terrain", "must be 'builtin' or a file path")
-    u = e.uniform
-    _check("environment.uniform.wind_east_ms", u.wind_east_ms, ge=-200, le=200)
-    _check("environment.uniform.wind_north_ms", u.wind_north_ms, ge=-200, le=200)
-    _check("environment.uniform.density_kgm3", u.density_kgm3, ge=0, le=100)
-    _check("environment.uniform.slope_east_rad", u.slope_east_rad, gt=-math.pi / 2, lt=math.pi / 2)
-    _check("environment.uniform.slope_north_rad", u.slope_north_rad, gt=-math.pi / 2, lt=math.pi / 2)
-    n = p.numerics
-    _choice("numerics.integrator", n.integrator, ("semi_implicit", "euler"))
-    _check("numerics.dt_s", n.dt_s, gt=0, le=3600)
-    _check("numerics.output_interval_s", n.output_interval_s, gt=0, le=1e7)
-    _check("planet.gravity_ms2", p.planet.gravity_ms2, gt=0, le=100)
-    _check("planet.radius_m", p.planet.radius_m, gt=1e3, le=1e9)
-    if isinstance(p.seed, bool) or not isinstance(p.seed, int) or not 0 <= p.seed < 2**63:
-        raise ParameterError("seed", f"must be an integer in [0, 2**63), got {p.seed!r}")
+    if e.climate == "mcd" and not e.mcd_dir:
+        raise ParameterError("environment.mcd_dir", "is required when environment.climate is 'mcd'")
     return p
+
+
+def parameter_schema() -> list[dict[str, Any]]:
+    """Every leaf parameter: dotted ``name``, ``type``, ``default``, ``unit``, ``doc`` and bounds.
+
+    The single description of the parameters, shared by validation, the service's request
+    models and the Capella property mapping."""
+    out = []
+    for name, f, v in _walk(SimulationParams()):
+        md = dict(f.metadata)
+        out.append({"name": name, "type": str(f.type), "default": v, **md})
+    return out

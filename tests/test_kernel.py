@@ -168,3 +168,17 @@ def test_trajectory_decimation(mars_params):
     for i in range(5):
         k = int(r.lifetime_s[i] // r.time_s[1])
         assert np.isfinite(r.track_lat_deg[i, k]) and (k + 1 >= r.time_s.size or np.isnan(r.track_lat_deg[i, k + 1]))
+
+
+def test_merge_results_equals_single_process(mars_params):
+    from sim_core.metrics import swarm_statistics
+    from sim_core.montecarlo import merge_results
+
+    whole = simulate(mars_params)
+    parts = [simulate_chunk(mars_params, a, b) for a, b in ((10, 24), (0, 10))]
+    merged = merge_results(parts)
+    np.testing.assert_array_equal(merged.track_lon_deg, whole.track_lon_deg)
+    a, b = swarm_statistics(merged), swarm_statistics(whole)
+    assert a["distance_km"] == b["distance_km"] and a["lifetime_sols"] == b["lifetime_sols"]
+    with pytest.raises(ValueError, match="gaps"):
+        merge_results([parts[0], simulate_chunk(mars_params, 0, 5)])
