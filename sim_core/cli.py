@@ -69,6 +69,26 @@ def _verify(args) -> int:
     return 0
 
 
+def _plugin_commands(sub) -> None:
+    """Commands of the other packages (``serve``, ``submit``, ``capella`` ...), registered under the
+    ``tumbleweed.commands`` entry-point group so sim_core never imports them itself."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="tumbleweed.commands"):
+        try:
+            register = ep.load()
+        except ImportError as exc:  # optional extra not installed
+            p = sub.add_parser(ep.name, help=f"(unavailable: {exc})")
+            p.set_defaults(func=lambda _a, _e=exc, _n=ep.name: _missing(_n, _e))
+            continue
+        register(sub)
+
+
+def _missing(name: str, exc: Exception) -> int:
+    print(f"tumbleweed {name}: needs an optional dependency: {exc}", file=sys.stderr)
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="tumbleweed", description="Tumbleweed Mars rover swarm simulator")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -79,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     p_ver = sub.add_parser("verify", help="paper tests 1-5: error tables and fitted convergence orders")
     p_ver.add_argument("--dt", default="1,0.1,0.01,0.001", help="comma-separated step sizes [s]")
     p_ver.set_defaults(func=_verify)
+    _plugin_commands(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

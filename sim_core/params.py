@@ -18,7 +18,9 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Literal, Mapping
 
+from ._fields import param as _f
 from .constants import MARS_GRAVITY_MS2, MARS_RADIUS_M
+from .metrics.config import MetricsConfig
 
 __all__ = [
     "ParameterError",
@@ -47,16 +49,6 @@ class ParameterError(ValueError):
         super().__init__(f"{field}: {message}")
         self.field = field
         self.message = message
-
-
-def _f(default=dataclasses.MISSING, *, unit: str = "-", doc: str = "", gt=None, ge=None, lt=None, le=None,
-       choices: tuple | None = None, factory=None):
-    """A parameter field: bounds, unit and description live here once, for validation,
-    the service's request schema and the Capella mapping alike."""
-    md = {"unit": unit, "doc": doc, "gt": gt, "ge": ge, "lt": lt, "le": le, "choices": choices}
-    if factory is not None:
-        return field(default_factory=factory, metadata=md)
-    return field(default=default, metadata=md)
 
 
 @dataclass(frozen=True)
@@ -217,6 +209,7 @@ class SimulationParams:
     environment: Environment = _f(factory=Environment)
     numerics: Numerics = _f(factory=Numerics)
     planet: Planet = _f(factory=Planet)
+    metrics: MetricsConfig = _f(factory=MetricsConfig)
     seed: int = _f(0, doc="root random seed", ge=0, lt=2**63)
 
 
