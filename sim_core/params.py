@@ -230,16 +230,26 @@ def _build(cls: type, data: Any, path: str):
         default = fields[name].default_factory() if fields[name].default_factory is not dataclasses.MISSING else fields[name].default  # type: ignore[misc]
         if dataclasses.is_dataclass(default):
             kwargs[name] = _build(type(default), value, fpath)
-        elif name == "points":
-            try:
-                kwargs[name] = tuple((float(p[0]), float(p[1])) for p in value)
-                if any(len(p) != 2 for p in value):
-                    raise TypeError
-            except (TypeError, ValueError, IndexError):
-                raise ParameterError(fpath, "expected a list of [lat_deg, lon_deg] pairs") from None
+        elif isinstance(default, tuple):
+            kwargs[name] = _records(value, fpath)
         else:
             kwargs[name] = _coerce(value, default, hints[name], fpath)
     return cls(**kwargs)
+
+
+def _records(value: Any, path: str) -> tuple:
+    """A list parameter (e.g. spawn points, targets): lists become tuples, numbers floats."""
+    if not isinstance(value, (list, tuple)):
+        raise ParameterError(path, f"expected a list, got {type(value).__name__}")
+
+    def conv(x, where):
+        if isinstance(x, (list, tuple)):
+            return tuple(conv(y, f"{where}[{j}]") for j, y in enumerate(x))
+        if isinstance(x, bool) or not isinstance(x, (int, float, str)):
+            raise ParameterError(where, f"expected a number or string, got {x!r}")
+        return float(x) if not isinstance(x, str) else x
+
+    return tuple(conv(item, f"{path}[{i}]") for i, item in enumerate(value))
 
 
 def _coerce(value: Any, default: Any, hint: str, path: str):
@@ -275,9 +285,14 @@ def from_dict(data: Mapping[str, Any]) -> SimulationParams:
 
 def to_dict(params: SimulationParams) -> dict[str, Any]:
     """Nested plain-dict form (JSON-serialisable); ``from_dict(to_dict(p)) == p``."""
-    d = dataclasses.asdict(params)
-    d["mission"]["spawn"]["points"] = [list(p) for p in params.mission.spawn.points]
-    return d
+    def lists(x):
+        if isinstance(x, dict):
+            return {k: lists(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [lists(v) for v in x]
+        return x
+
+    return lists(dataclasses.asdict(params))
 
 
 def load_params(path: str | os.PathLike | None) -> SimulationParams:
@@ -339,7 +354,10 @@ def validate(p: SimulationParams) -> SimulationParams:
     s = p.mission.spawn
     if s.model == "points" and not s.points:
         raise ParameterError("mission.spawn.points", "must list at least one [lat_deg, lon_deg] for model 'points'")
-    for i, (lat, lon) in enumerate(s.points):
+    for i, pt in enumerate(s.points):
+        if len(pt) != 2 or any(isinstance(x, str) for x in pt):
+            raise ParameterError(f"mission.spawn.points[{i}]", "expected [lat_deg, lon_deg]")
+        lat, lon = pt
         if not (math.isfinite(lat) and -90 <= lat <= 90):
             raise ParameterError(f"mission.spawn.points[{i}].lat_deg", f"must be within [-90, 90], got {lat!r}")
         if not (math.isfinite(lon) and -360 <= lon <= 360):

@@ -71,6 +71,9 @@ class ClimateGrid:
         rho(z) = exp(ln_density0 - z / scale_height_m) at height z above the areoid.
     temperature_k : same shape, near-surface air temperature [K].
     dust_opacity : same shape, visible dust optical depth tau [-] (for the power budget).
+    wind_sd_east_ms, wind_sd_north_ms : (n_season, n_lat, n_lon) or None, day-to-day standard
+        deviation of the wind components [m/s] (MCD ``_sd``), drives the stochastic perturbations.
+    surface_sw_flux_wm2 : main shape or None, downward short-wave flux at the surface [W/m^2].
     scale_height_m : hydrostatic scale height used for the height correction [m].
     name, source : description and provenance.
     """
@@ -87,6 +90,9 @@ class ClimateGrid:
     scale_height_m: float = SCALE_HEIGHT_M
     name: str = ""
     source: str = ""
+    wind_sd_east_ms: np.ndarray | None = None
+    wind_sd_north_ms: np.ndarray | None = None
+    surface_sw_flux_wm2: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         shape = (len(self.ls_deg), len(self.ut_h), len(self.lat_deg), len(self.lon_deg))
@@ -94,18 +100,26 @@ class ClimateGrid:
             a = getattr(self, f)
             if a.shape != shape:
                 raise ValueError(f"ClimateGrid.{f} has shape {a.shape}, expected {shape}")
+        if self.surface_sw_flux_wm2 is not None and self.surface_sw_flux_wm2.shape != shape:
+            raise ValueError(f"ClimateGrid.surface_sw_flux_wm2 has shape {self.surface_sw_flux_wm2.shape}, expected {shape}")
+        sd_shape = (shape[0], shape[2], shape[3])
+        for f in ("wind_sd_east_ms", "wind_sd_north_ms"):
+            a = getattr(self, f)
+            if a is not None and a.shape != sd_shape:
+                raise ValueError(f"ClimateGrid.{f} has shape {a.shape}, expected {sd_shape} (season, lat, lon)")
         for ax in ("ls_deg", "ut_h", "lat_deg", "lon_deg"):
             _regular(getattr(self, ax), ax)
 
     def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(fields, cgeom) for the kernel: fields (n_lat, n_lon, n_season, n_ut, 3) float32 of
-        (u, v, ln rho0), place-major for cache locality; cgeom the 8 axis origins/steps."""
+        (u, v, ln rho0), place-major for cache locality; cgeom the 4 axis (origin, 1/step) pairs."""
         stack = np.stack([self.wind_east_ms, self.wind_north_ms,
                           np.maximum(self.ln_density0, _LN_ZERO)], axis=-1)
         fields = np.ascontiguousarray(stack.transpose(2, 3, 0, 1, 4), dtype=np.float32)
         geo = []
         for ax in ("ls_deg", "ut_h", "lat_deg", "lon_deg"):
-            geo.extend(_regular(getattr(self, ax), ax))
+            x0, dx = _regular(getattr(self, ax), ax)
+            geo.extend((x0, 1.0 / dx))
         return fields, np.array(geo, dtype=np.float64)
 
     def checksum(self) -> str:

@@ -733,7 +733,7 @@ def _sample(grid: TerrainGrid, lat_deg: Any, lon_deg: Any, radius_m: float):
     lat, lon = np.broadcast_arrays(np.asarray(lat_deg, dtype=np.float64), np.asarray(lon_deg, dtype=np.float64))
     bad = ~(np.isfinite(lat) & np.isfinite(lon))
     flat_lat = np.where(bad, 0.0, lat).ravel()
-    flat_lon = np.where(bad, 0.0, lon).ravel()
+    flat_lon = np.mod(np.where(bad, 0.0, lon), 360.0).ravel()  # the kernel expects [0, 360)
     height, tgeom = kernel_arrays(grid)
     out = terrain_sample_many(flat_lat, flat_lon, height, tgeom, float(radius_m))
     out = out.reshape((4,) + lat.shape)

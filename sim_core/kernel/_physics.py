@@ -38,9 +38,12 @@ DEG = math.pi / 180.0
 # Guard for the east spacing R cos(lat) at the poles: the nearest MOLA row is 0.125 deg away,
 # cos(89.9999 deg) ~ 1.7e-6, so this floor only avoids a division by zero at exactly +-90 deg.
 COSLAT_FLOOR = 1e-9
+# contract + reciprocal + no-signed-zero: lets LLVM fuse multiply-adds; results stay
+# bit-identical run to run and whatever the chunking (every rover runs the same code).
+FASTMATH = {"contract", "arcp", "nsz"}
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
 def step_velocity(ve, vn, we, wn, rho, sin_ae, sin_an, cos_beta, dt, k_area_over_m, g, mu, scheme):
     """Advance the rover velocity one step. Units: [m/s], [kg/m^3], [s], [m^2/kg], [m/s^2].
 
@@ -70,7 +73,7 @@ def step_velocity(ve, vn, we, wn, rho, sin_ae, sin_an, cos_beta, dt, k_area_over
     return pe * f, pn * f
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
 def advance_position(lat, lon, ve, vn, de, dn, radius):
     """Move by (de, dn) [m] east/north from (lat, lon) [deg]; handle pole crossing and wrap.
 
@@ -93,29 +96,38 @@ def advance_position(lat, lon, ve, vn, de, dn, radius):
         lon_new += 180.0
         ve = -ve
         vn = -vn
-    # modulo, not a single +-360: near a pole one step can sweep more than a full turn
-    lon_new = lon_new % 360.0
+    if lon_new >= 360.0:
+        lon_new -= 360.0
+    elif lon_new < 0.0:
+        lon_new += 360.0
+    if not 0.0 <= lon_new < 360.0:  # near a pole one step can sweep more than a full turn
+        lon_new = lon_new % 360.0
     return lat_new, lon_new, ve, vn
 
 
-@nb.njit(cache=True, inline="always")
-def _node_gradient(height, i, j, nlat, nlon):
-    """Central-difference height steps (per row, per column) [m] at grid node (i, j)."""
-    jm = (j - 1) % nlon
-    jp = (j + 1) % nlon
-    gc = 0.5 * (float(height[i, jp]) - float(height[i, jm]))
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+def _wrap_index(j, n):
+    """j mod n for j in [-n, 2n) without an integer division (the hot loop calls this a lot)."""
+    if j < 0:
+        return j + n
+    if j >= n:
+        return j - n
+    return j
+
+
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+def _row_step(height, i, j, nlat):
+    """Central-difference height step between rows at node (i, j) [m] (one-sided at the ends)."""
     if nlat == 1:
-        return 0.0, gc
+        return 0.0
     if i == 0:
-        gr = float(height[1, j]) - float(height[0, j])
-    elif i == nlat - 1:
-        gr = float(height[i, j]) - float(height[i - 1, j])
-    else:
-        gr = 0.5 * (float(height[i + 1, j]) - float(height[i - 1, j]))
-    return gr, gc
+        return float(height[1, j]) - float(height[0, j])
+    if i == nlat - 1:
+        return float(height[i, j]) - float(height[i - 1, j])
+    return 0.5 * (float(height[i + 1, j]) - float(height[i - 1, j]))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
 def terrain_sample(lat, lon, height, tgeom, radius):
     """Height [m] and slope terms at (lat, lon) [deg] on a MOLA-style grid.
 
@@ -145,18 +157,31 @@ def terrain_sample(lat, lon, height, tgeom, radius):
     fj = (lon - tgeom[2]) / tgeom[3]
     j = math.floor(fj)
     tj = fj - j
-    j0 = int(j) % nlon
-    j1 = (j0 + 1) % nlon
+    j0 = _wrap_index(int(j), nlon)
+    j1 = _wrap_index(j0 + 1, nlon)
+    jm = _wrap_index(j0 - 1, nlon)
+    jp = _wrap_index(j1 + 1, nlon)
     w00 = (1.0 - ti) * (1.0 - tj)
     w01 = (1.0 - ti) * tj
     w10 = ti * (1.0 - tj)
     w11 = ti * tj
-    h = (w00 * float(height[i0, j0]) + w01 * float(height[i0, j1])
-         + w10 * float(height[i1, j0]) + w11 * float(height[i1, j1]))
-    r00, c00 = _node_gradient(height, i0, j0, nlat, nlon)
-    r01, c01 = _node_gradient(height, i0, j1, nlat, nlon)
-    r10, c10 = _node_gradient(height, i1, j0, nlat, nlon)
-    r11, c11 = _node_gradient(height, i1, j1, nlat, nlon)
+    a0 = float(height[i0, jm])
+    a1 = float(height[i0, j0])
+    a2 = float(height[i0, j1])
+    a3 = float(height[i0, jp])
+    b0 = float(height[i1, jm])
+    b1 = float(height[i1, j0])
+    b2 = float(height[i1, j1])
+    b3 = float(height[i1, jp])
+    h = w00 * a1 + w01 * a2 + w10 * b1 + w11 * b2
+    c00 = 0.5 * (a2 - a0)
+    c01 = 0.5 * (a3 - a1)
+    c10 = 0.5 * (b2 - b0)
+    c11 = 0.5 * (b3 - b1)
+    r00 = _row_step(height, i0, j0, nlat)
+    r01 = _row_step(height, i0, j1, nlat)
+    r10 = _row_step(height, i1, j0, nlat)
+    r11 = _row_step(height, i1, j1, nlat)
     dh_di = w00 * r00 + w01 * r01 + w10 * r10 + w11 * r11
     dh_dj = w00 * c00 + w01 * c01 + w10 * c10 + w11 * c11
     # metric at the clamped latitude: beyond the outermost row the grid has no data closer
@@ -182,18 +207,22 @@ def terrain_sample_many(lat, lon, height, tgeom, radius):
     return out
 
 
-@nb.njit(cache=True, inline="always")
-def _axis(x, x0, dx, n, cyclic):
-    """Index and weight of x on a regular axis; cyclic axes wrap, others clamp."""
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+def _axis(x, x0, inv_dx, n, cyclic):
+    """Index pair and weight of x on a regular axis (inv_dx = 1/step); cyclic axes wrap,
+    others clamp."""
     if n == 1:
         return 0, 0, 0.0
-    f = (x - x0) / dx
+    f = (x - x0) * inv_dx
     if cyclic:
-        f = f % n
+        f = f - math.floor(f / n) * n
         i0 = int(f)
         if i0 >= n:
             i0 = n - 1
-        return i0, (i0 + 1) % n, f - i0
+        i1 = i0 + 1
+        if i1 == n:
+            i1 = 0
+        return i0, i1, f - i0
     if f <= 0.0:
         return 0, 1, 0.0
     if f >= n - 1.0:
@@ -202,14 +231,15 @@ def _axis(x, x0, dx, n, cyclic):
     return i0, i0 + 1, f - i0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
 def climate_sample(ls, ut, lat, lon, fields, cgeom):
     """Wind (u, v) [m/s] and ln(rho reduced to the areoid) at one place and time.
 
     ``fields`` is (n_lat, n_lon, n_season, n_ut, 3) float32 holding (u, v, ln rho0): place-major,
     so a rover that stays in a cell for hours reads the same few kilobytes.
-    ``cgeom`` = (ls0, dls, ut0, dut, lat0, dlat, lon0, dlon). Season [deg Ls] and UT [h] are
-    cyclic, longitude cyclic, latitude clamped. Linear in every axis (ln rho: log-linear rho).
+    ``cgeom`` = (ls0, 1/dls, ut0, 1/dut, lat0, 1/dlat, lon0, 1/dlon) (inverse steps: the hot
+    loop multiplies). Season [deg Ls] and UT [h] are cyclic, longitude cyclic, latitude
+    clamped. Linear in every axis (ln rho: log-linear rho).
     """
     ny, nx, ns, nt = fields.shape[0], fields.shape[1], fields.shape[2], fields.shape[3]
     s0, s1, ws = _axis(ls, cgeom[0], cgeom[1], ns, True)
@@ -227,16 +257,16 @@ def climate_sample(ls, ut, lat, lon, fields, cgeom):
         yc = y1 if c & 2 else y0
         xc = x1 if c & 1 else x0
         wc = (wy if c & 2 else 1.0 - wy) * (wx if c & 1 else 1.0 - wx)
-        if wc == 0.0:
-            continue
-        a = fields[yc, xc]
-        u += wc * (w00 * a[s0, t0, 0] + w01 * a[s0, t1, 0] + w10 * a[s1, t0, 0] + w11 * a[s1, t1, 0])
-        v += wc * (w00 * a[s0, t0, 1] + w01 * a[s0, t1, 1] + w10 * a[s1, t0, 1] + w11 * a[s1, t1, 1])
-        q += wc * (w00 * a[s0, t0, 2] + w01 * a[s0, t1, 2] + w10 * a[s1, t0, 2] + w11 * a[s1, t1, 2])
+        u += wc * (w00 * fields[yc, xc, s0, t0, 0] + w01 * fields[yc, xc, s0, t1, 0]
+                   + w10 * fields[yc, xc, s1, t0, 0] + w11 * fields[yc, xc, s1, t1, 0])
+        v += wc * (w00 * fields[yc, xc, s0, t0, 1] + w01 * fields[yc, xc, s0, t1, 1]
+                   + w10 * fields[yc, xc, s1, t0, 1] + w11 * fields[yc, xc, s1, t1, 1])
+        q += wc * (w00 * fields[yc, xc, s0, t0, 2] + w01 * fields[yc, xc, s0, t1, 2]
+                   + w10 * fields[yc, xc, s1, t0, 2] + w11 * fields[yc, xc, s1, t1, 2])
     return u, v, q
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
 def table_value(table, t, table_dt):
     """Linear interpolation in a regularly sampled table at time t [s]."""
     x = t / table_dt
@@ -273,7 +303,7 @@ S_LAT, S_LON, S_VE, S_VN, S_DIST, S_MOVING, S_VMAX, S_TIME = range(8)
 N_STATE = 8
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, fastmath=FASTMATH)
 def propagate_swarm(state, n_steps, dt, out_every, scheme,
                     k_area_over_m, g, mu, radius,
                     height, tgeom, fields, cgeom, inv_scale_height,
@@ -298,6 +328,8 @@ def propagate_swarm(state, n_steps, dt, out_every, scheme,
         t = state[r, S_TIME]
         out_lat[r, 0] = lat
         out_lon[r, 0] = lon
+        countdown = out_every
+        k = 0
         for i in range(n_steps[r]):
             h, sae, san, cb = terrain_sample(lat, lon, height, tgeom, radius)
             ls = table_value(ls_tab, t, table_dt)
@@ -319,8 +351,10 @@ def propagate_swarm(state, n_steps, dt, out_every, scheme,
             dist += math.sqrt(de * de + dn * dn)
             lat, lon, ve, vn = advance_position(lat, lon, ve1, vn1, de, dn, radius)
             t += dt
-            if (i + 1) % out_every == 0:
-                k = (i + 1) // out_every
+            countdown -= 1
+            if countdown == 0:
+                countdown = out_every
+                k += 1
                 if k < out_lat.shape[1]:
                     out_lat[r, k] = lat
                     out_lon[r, k] = lon
