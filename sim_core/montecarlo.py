@@ -22,7 +22,8 @@ from .environment.climate import ClimateGrid
 from .environment.terrain import TerrainGrid
 from .environment.terrain import kernel_arrays as terrain_kernel_arrays
 from .kernel._physics import EULER, SEMI_IMPLICIT
-from .kernel._physics import N_STATE, S_DIST, S_LAT, S_LON, S_MOVING, S_TIME, S_VMAX, propagate_swarm
+from .kernel import _physics as K
+from .kernel._physics import N_STATE, S_DIST, S_LAT, S_LON, S_MOVING, S_VMAX, propagate_swarm
 from .params import SimulationParams, validate
 
 __all__ = ["Progress", "SwarmResult", "initial_conditions", "simulate", "simulate_chunk", "kernel_inputs", "merge_results"]
@@ -54,6 +55,9 @@ class SwarmResult:
     lat0_deg, lon0_deg : spawn point [deg N, deg E]; lat_deg, lon_deg : final position.
     lifetime_s : simulated mobile life [s]; distance_m : path length [m];
     moving_time_s : time with non-zero speed [s]; max_speed_ms : peak speed [m/s].
+    propulsion_energy_j : electrical energy used by self-propulsion [J];
+    first_arrival_s : first time within guidance.stop_within_km of the target [s] (NaN: never);
+    braked_time_s : time held by a guidance braking rule [s].
     time_s : (n_obs,) trajectory time axis [s]; track_lat_deg/track_lon_deg : (n, n_obs)
     float32, NaN after a rover's life. completed : False when a callback stopped the run.
     """
@@ -68,6 +72,9 @@ class SwarmResult:
     distance_m: np.ndarray
     moving_time_s: np.ndarray
     max_speed_ms: np.ndarray
+    propulsion_energy_j: np.ndarray
+    first_arrival_s: np.ndarray
+    braked_time_s: np.ndarray
     time_s: np.ndarray
     track_lat_deg: np.ndarray
     track_lon_deg: np.ndarray
@@ -121,6 +128,40 @@ def kernel_inputs(terrain: TerrainGrid, climate: ClimateGrid) -> dict[str, Any]:
     return dict(height=height, tgeom=tgeom, fields=fields, cgeom=cgeom, inv_scale_height=inv_h)
 
 
+def _control_vectors(params: SimulationParams) -> tuple[np.ndarray, np.ndarray]:
+    """Guidance and variability parameter vectors in the kernel's G_* / V_* layouts."""
+    gd = params.guidance
+    gp = np.zeros(K.N_GUIDANCE)
+    gp[K.G_NIGHT] = float(gd.stop_at_night)
+    gp[K.G_DAY_START] = gd.day_start_h
+    gp[K.G_DAY_END] = gd.day_end_h
+    gp[K.G_TLAT] = gd.target_lat_deg
+    gp[K.G_TLON] = gd.target_lon_deg % 360.0
+    gp[K.G_STOP_M] = gd.stop_within_km * 1e3
+    gp[K.G_HOLD_COS] = math.cos(math.radians(gd.hold_off_bearing_deg)) if gd.hold_off_bearing_deg > 0 else 2.0
+    gp[K.G_DAY_CAP_M] = gd.daily_distance_cap_km * 1e3
+    gp[K.G_STEER] = gd.steer_fraction
+    gp[K.G_THRUST] = gd.thrust_n / params.rover.mass_kg  # as an acceleration [m/s^2]
+    gp[K.G_MU_STATIC] = gd.static_friction
+    gp[K.G_PROP_KG] = params.rover.mass_kg / gd.propulsion_efficiency
+    gp[K.G_TARGET] = float(gd.stop_within_km > 0 or gd.hold_off_bearing_deg > 0 or gd.steer_fraction > 0
+                           or gd.thrust_n > 0)
+    gp[K.G_ACTIVE] = float(gd.stop_at_night or gd.daily_distance_cap_km > 0 or gp[K.G_TARGET] != 0.0
+                           or gd.static_friction > params.rover.rolling_friction)
+    va = params.environment.variability
+    dt = params.numerics.dt_s
+    every = max(1, int(round(va.update_interval_s / dt)))
+    vp = np.zeros(K.N_VARIABILITY)
+    vp[K.V_ON] = float(va.enabled and va.wind_scale > 0)
+    vp[K.V_SCALE] = va.wind_scale
+    vp[K.V_A_FAST] = math.exp(-every * dt / va.correlation_time_s)
+    vp[K.V_A_DAY] = math.exp(-every * dt / SOL_S)
+    vp[K.V_FRAC_DAY] = va.day_to_day_fraction
+    vp[K.V_EVERY] = every
+    vp[K.V_SEED] = params.seed % (2**62)  # the kernel's counter key
+    return gp, vp
+
+
 def _start(params: SimulationParams) -> float:
     st = params.mission.start
     if st.utc is not None:
@@ -168,6 +209,9 @@ def simulate_chunk(params: SimulationParams, start: int, stop: int, *,
     state = np.zeros((n, N_STATE))
     state[:, S_LAT] = lat0
     state[:, S_LON] = lon0
+    state[:, K.S_ARRIVAL_T] = -1.0
+    state[:, K.S_LT_PREV] = -1.0
+    gp, vp = _control_vectors(params)
     track_lat = np.full((n, n_out), np.nan, dtype=np.float32)
     track_lon = np.full((n, n_out), np.nan, dtype=np.float32)
     scheme = SCHEMES[num.integrator]
@@ -179,10 +223,10 @@ def simulate_chunk(params: SimulationParams, start: int, stop: int, *,
     completed = True
     for b0 in range(0, n, batch):
         sl = slice(b0, min(n, b0 + batch))
-        propagate_swarm(state[sl], n_steps[sl], dt, out_every, scheme,
+        propagate_swarm(state[sl], idx[sl], n_steps[sl], dt, out_every, scheme,
                         k_area_over_m, params.planet.gravity_ms2, r.rolling_friction, params.planet.radius_m,
                         kin["height"], kin["tgeom"], kin["fields"], kin["cgeom"], kin["inv_scale_height"],
-                        ls_tab, ut_tab, TIME_TABLE_STEP_S, track_lat[sl], track_lon[sl])
+                        ls_tab, ut_tab, TIME_TABLE_STEP_S, gp, vp, track_lat[sl], track_lon[sl])
         steps_done += int(n_steps[sl].sum())
         if callback is not None:
             try:
@@ -198,13 +242,16 @@ def simulate_chunk(params: SimulationParams, start: int, stop: int, *,
         lat_deg=state[:, S_LAT].copy(), lon_deg=state[:, S_LON].copy(),
         distance_m=state[:, S_DIST].copy(), moving_time_s=state[:, S_MOVING].copy(),
         max_speed_ms=state[:, S_VMAX].copy(),
+        propulsion_energy_j=state[:, K.S_PROP_J].copy(),
+        first_arrival_s=np.where(state[:, K.S_ARRIVAL_T] >= 0, state[:, K.S_ARRIVAL_T], np.nan),
+        braked_time_s=state[:, K.S_BRAKED].copy(),
         time_s=np.arange(n_out) * out_every * dt, track_lat_deg=track_lat, track_lon_deg=track_lon,
         rover_steps=steps_done, wall_time_s=time.perf_counter() - t_wall, completed=completed,
-        provenance=_provenance(terrain, climate, t0, state[:, S_TIME]),
+        provenance=_provenance(terrain, climate, t0),
     )
 
 
-def _provenance(terrain: TerrainGrid, climate: ClimateGrid, t0: float, _t) -> dict[str, Any]:
+def _provenance(terrain: TerrainGrid, climate: ClimateGrid, t0: float) -> dict[str, Any]:
     from . import __version__
 
     return {
@@ -232,7 +279,8 @@ def simulate(params: SimulationParams, *, environment: tuple[TerrainGrid, Climat
 
 
 _PER_ROVER = ("rover_index", "lat0_deg", "lon0_deg", "lifetime_s", "lat_deg", "lon_deg",
-              "distance_m", "moving_time_s", "max_speed_ms")
+              "distance_m", "moving_time_s", "max_speed_ms", "propulsion_energy_j", "first_arrival_s",
+              "braked_time_s")
 
 
 def merge_results(parts: list[SwarmResult]) -> SwarmResult:

@@ -32,6 +32,8 @@ __all__ = [
     "UniformEnvironment",
     "Environment",
     "Numerics",
+    "Variability",
+    "Guidance",
     "Planet",
     "SimulationParams",
     "from_dict",
@@ -158,6 +160,24 @@ class UniformEnvironment:
 
 
 @dataclass(frozen=True)
+class Variability:
+    """Semi-stochastic wind: per-rover perturbations added to the climate's mean wind.
+
+    Each wind component gets sd(x, season) * wind_scale * (sqrt(1-f) X_fast + sqrt(f) X_day),
+    where sd is the climate's day-to-day standard deviation (MCD ``_sd`` or the reference
+    climate's), X_fast and X_day are unit-variance Ornstein-Uhlenbeck processes with correlation
+    times ``correlation_time_s`` and one sol, and f = ``day_to_day_fraction``. The normals come
+    from a counter-based generator keyed by (seed, rover index, step).
+    """
+
+    enabled: bool = _f(False, doc="add stochastic wind perturbations")
+    wind_scale: float = _f(1.0, doc="scale on the perturbation SD (cf. Mars-GRAM rwscale)", ge=0, le=10)
+    correlation_time_s: float = _f(10800.0, unit="s", doc="correlation time of the fast (intra-sol) component", gt=0, le=1e7)
+    day_to_day_fraction: float = _f(0.5, doc="share of the variance in the day-to-day component (1 sol)", ge=0, le=1)
+    update_interval_s: float = _f(300.0, unit="s", doc="interval between perturbation updates (rounded to steps)", gt=0, le=86400)
+
+
+@dataclass(frozen=True)
 class Environment:
     """Where the rovers roll.
 
@@ -175,6 +195,7 @@ class Environment:
     mcd_dir: str | None = _f(None, doc="Mars Climate Database data directory (climate mcd)")
     mcd_scenario: str = _f("clim", doc="MCD scenario: clim, strm (dust storm, Ls >= 180), warm, cold, MY24..MY35")
     uniform: UniformEnvironment = _f(factory=UniformEnvironment)
+    variability: Variability = _f(factory=Variability)
 
 
 @dataclass(frozen=True)
@@ -190,6 +211,34 @@ class Numerics:
     integrator: Literal["semi_implicit", "euler"] = _f("semi_implicit", doc="time integrator", choices=("semi_implicit", "euler"))
     dt_s: float = _f(20.0, unit="s", doc="time step", gt=0, le=3600)
     output_interval_s: float = _f(600.0, unit="s", doc="spacing of stored trajectory points", gt=0, le=1e7)
+
+
+@dataclass(frozen=True)
+class Guidance:
+    """Per-rover control laws evaluated inside the compiled kernel (default: passive).
+
+    Braking rules (the rover deflates/brakes and holds still while a rule applies):
+    ``stop_at_night`` outside [day_start_h, day_end_h) local true solar time; ``stop_within_km``
+    of the target (permanently, once reached); ``hold_off_bearing_deg``: hold while the wind
+    blows more than this angle away from the target bearing; ``daily_distance_cap_km`` per
+    local sol. Steering: a lateral force up to ``steer_fraction`` of the drag force, toward
+    the target side. Self-propulsion: thrust ``thrust_n`` toward the target, its electrical
+    energy (work F ds / efficiency) charged per rover. ``static_friction`` mu_s > mu sets a breakaway
+    threshold at rest (0: none).
+    """
+
+    stop_at_night: bool = _f(False, doc="brake outside local daytime")
+    day_start_h: float = _f(8.0, unit="h", doc="local true solar time at which rolling is allowed", ge=0, le=24)
+    day_end_h: float = _f(18.0, unit="h", doc="local true solar time after which the rover brakes", ge=0, le=24)
+    target_lat_deg: float = _f(0.0, unit="deg", doc="target latitude for target-based rules", ge=-90, le=90)
+    target_lon_deg: float = _f(0.0, unit="deg", doc="target east longitude for target-based rules", ge=-360, le=360)
+    stop_within_km: float = _f(0.0, unit="km", doc="brake for good within this distance of the target (0: off)", ge=0, le=1e4)
+    hold_off_bearing_deg: float = _f(0.0, unit="deg", doc="hold while wind is more than this off the target bearing (0: off)", ge=0, le=180)
+    daily_distance_cap_km: float = _f(0.0, unit="km", doc="brake after this distance per local sol (0: off)", ge=0, le=1e4)
+    steer_fraction: float = _f(0.0, doc="lateral force as a fraction of the drag force (0: off)", ge=0, le=1)
+    thrust_n: float = _f(0.0, unit="N", doc="self-propulsion force toward the target (0: off)", ge=0, le=1e3)
+    propulsion_efficiency: float = _f(0.5, doc="electrical-to-mechanical efficiency of the propulsion", gt=0, le=1)
+    static_friction: float = _f(0.0, doc="static friction coefficient mu_s (> rolling_friction; 0: none)", ge=0, le=10)
 
 
 @dataclass(frozen=True)
@@ -209,6 +258,7 @@ class SimulationParams:
     environment: Environment = _f(factory=Environment)
     numerics: Numerics = _f(factory=Numerics)
     planet: Planet = _f(factory=Planet)
+    guidance: Guidance = _f(factory=Guidance)
     metrics: MetricsConfig = _f(factory=MetricsConfig)
     seed: int = _f(0, doc="root random seed", ge=0, lt=2**63)
 

@@ -70,22 +70,24 @@ def test_dust_storm_variant(clim):
 def test_kernel_interpolation_against_grid(clim):
     fields, cgeom = clim.kernel_arrays()
     s, t, i, j = 4, 7, 50, 33
-    u, v, q = climate_sample(clim.ls_deg[s], clim.ut_h[t], clim.lat_deg[i], clim.lon_deg[j], fields, cgeom)
+    u, v, q, su, sv = climate_sample(clim.ls_deg[s], clim.ut_h[t], clim.lat_deg[i], clim.lon_deg[j], fields, cgeom, True)
     assert (u, v, q) == pytest.approx((clim.wind_east_ms[s, t, i, j], clim.wind_north_ms[s, t, i, j], clim.ln_density0[s, t, i, j]), rel=1e-6)
+    assert (su, sv) == pytest.approx((clim.wind_sd_east_ms[s, i, j], clim.wind_sd_north_ms[s, i, j]), rel=1e-6)
+    assert climate_sample(clim.ls_deg[s], clim.ut_h[t], clim.lat_deg[i], clim.lon_deg[j], fields, cgeom, False)[3] == 0.0
     # halfway in season, UT and longitude: mean of the 8 neighbours
-    u2, _, _ = climate_sample(clim.ls_deg[s] + 15, clim.ut_h[t] + 0.5, clim.lat_deg[i], clim.lon_deg[j] + 1.0, fields, cgeom)
+    u2 = climate_sample(clim.ls_deg[s] + 15, clim.ut_h[t] + 0.5, clim.lat_deg[i], clim.lon_deg[j] + 1.0, fields, cgeom, False)[0]
     ref = clim.wind_east_ms[s:s + 2, t:t + 2, i, j:j + 2].mean()
     assert u2 == pytest.approx(ref, rel=1e-5)
     # cyclic wraps: Ls 345 -> 15 (month 12 -> 1), UT 23 -> 0, lon 359 -> 1
-    a = climate_sample(0.0, 23.5, clim.lat_deg[i], 0.0, fields, cgeom)[0]
+    a = climate_sample(0.0, 23.5, clim.lat_deg[i], 0.0, fields, cgeom, False)[0]
     ref = clim.wind_east_ms[[11, 0]][:, [23, 0]][:, :, i][:, :, [179, 0]].mean()
     assert a == pytest.approx(ref, rel=1e-5)
     # latitude clamps beyond the outermost centres
-    assert climate_sample(15.0, 0.0, 89.9, 1.0, fields, cgeom)[0] == pytest.approx(clim.wind_east_ms[0, 0, -1, 0], rel=1e-6)
+    assert climate_sample(15.0, 0.0, 89.9, 1.0, fields, cgeom, False)[0] == pytest.approx(clim.wind_east_ms[0, 0, -1, 0], rel=1e-6)
 
 
 def test_uniform_climate_zero_density():
     c = uniform_climate(3.0, -1.0, 0.0)
     fields, cgeom = c.kernel_arrays()
-    u, v, q = climate_sample(123.0, 7.0, -40.0, 300.0, fields, cgeom)
-    assert (u, v) == (3.0, -1.0) and np.exp(q) == 0.0
+    u, v, q, su, sv = climate_sample(123.0, 7.0, -40.0, 300.0, fields, cgeom, True)
+    assert (u, v) == (3.0, -1.0) and np.exp(q) == 0.0 and su == sv == 0.0

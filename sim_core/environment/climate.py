@@ -111,10 +111,14 @@ class ClimateGrid:
             _regular(getattr(self, ax), ax)
 
     def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(fields, cgeom) for the kernel: fields (n_lat, n_lon, n_season, n_ut, 3) float32 of
-        (u, v, ln rho0), place-major for cache locality; cgeom the 4 axis (origin, 1/step) pairs."""
+        """(fields, cgeom) for the kernel: fields (n_lat, n_lon, n_season, n_ut, 5) float32 of
+        (u, v, ln rho0, sd_u, sd_v), place-major for cache locality; cgeom the 4 axis (origin, 1/step) pairs."""
+        shape = self.wind_east_ms.shape
+        sd = []
+        for a in (self.wind_sd_east_ms, self.wind_sd_north_ms):
+            sd.append(np.zeros(shape, np.float32) if a is None else np.broadcast_to(a[:, None], shape))
         stack = np.stack([self.wind_east_ms, self.wind_north_ms,
-                          np.maximum(self.ln_density0, _LN_ZERO)], axis=-1)
+                          np.maximum(self.ln_density0, _LN_ZERO), sd[0], sd[1]], axis=-1)
         fields = np.ascontiguousarray(stack.transpose(2, 3, 0, 1, 4), dtype=np.float32)
         geo = []
         for ax in ("ls_deg", "ut_h", "lat_deg", "lon_deg"):
@@ -183,6 +187,7 @@ def reference_climate(terrain=None, *, variant: str = "climatology", resolution_
       v = 1.5 sin(Ls) exp(-(phi/30)^2) m/s (toward the summer hemisphere);
     * tide: 2.5 cos(phi) m/s rotating once per sol, clockwise in the north
       (angle -tanh(phi/10) 2 pi LT/24), as the Viking/Pathfinder winds did;
+    * day-to-day variability (per component SD): 0.5 m/s + 0.3 x the sol-mean speed;
     * calibration: (large scale + tide) x WIND_CALIBRATION (1.4) x strength;
     * strength: (0.6 + 0.9 max(0, sin(pi (LT - 7)/12))): weak stable
       nights, strongest early afternoon;
@@ -247,10 +252,14 @@ def reference_climate(terrain=None, *, variant: str = "climatology", resolution_
         u, v = 1.5 * u, 1.5 * v
     shape = (12, n_ut, nlat, 2 * nlat)
     f32 = lambda a: np.ascontiguousarray(np.broadcast_to(a, shape), dtype=np.float32)  # noqa: E731
+    # day-to-day wind variability: 0.5 m/s floor plus 30 % of the sol-mean speed per component
+    # (the order of MCD's near-surface rmsu/rmsv)
+    sd = (0.5 + 0.3 * np.hypot(np.broadcast_to(u, shape), np.broadcast_to(v, shape)).mean(axis=1)).astype(np.float32)
     return ClimateGrid(
         ls_deg=ls, ut_h=ut, lat_deg=lat, lon_deg=lon,
         wind_east_ms=f32(u), wind_north_ms=f32(v), ln_density0=f32(ln_rho0),
         temperature_k=f32(temp), dust_opacity=f32(tau), scale_height_m=SCALE_HEIGHT_M,
+        wind_sd_east_ms=sd, wind_sd_north_ms=sd.copy(),
         name=f"reference climate ({variant}, {resolution_deg} deg, {n_ut} UT/sol)",
         source="sim_core analytic reference climate (not MCD)"
         + (f"; slope winds from {terrain.name}" if terrain is not None else ""),

@@ -44,18 +44,19 @@ FASTMATH = {"contract", "arcp", "nsz"}
 
 
 @nb.njit(cache=True, inline="always", fastmath=FASTMATH)
-def step_velocity(ve, vn, we, wn, rho, sin_ae, sin_an, cos_beta, dt, k_area_over_m, g, mu, scheme):
-    """Advance the rover velocity one step. Units: [m/s], [kg/m^3], [s], [m^2/kg], [m/s^2].
+def step_velocity(ve, vn, we, wn, rho, a_e, a_n, cos_beta, dt, k_area_over_m, g, mu, scheme):
+    """Advance the rover velocity one step. Units: [m/s], [kg/m^3], [m/s^2], [s], [m^2/kg].
 
-    ``k_area_over_m`` = A c_D / (2 m) [m^2/kg]. Returns (ve, vn) at the end of the step.
+    ``a_e``, ``a_n`` are the non-drag, non-friction accelerations (gravity g sin(alpha), plus
+    any steering or thrust); ``k_area_over_m`` = A c_D / (2 m) [m^2/kg]. Returns (ve, vn).
     """
     a_fric = g * mu * cos_beta
     due = we - ve
     dun = wn - vn
     c = k_area_over_m * rho * math.sqrt(due * due + dun * dun)  # drag rate [1/s]
     if scheme == EULER:
-        v0e = ve + (c * due + g * sin_ae) * dt
-        v0n = vn + (c * dun + g * sin_an) * dt
+        v0e = ve + (c * due + a_e) * dt
+        v0n = vn + (c * dun + a_n) * dt
         s0 = math.sqrt(v0e * v0e + v0n * v0n)
         v1 = s0 - a_fric * dt  # eq. (4)
         if v1 <= 0.0 or s0 == 0.0:  # static clamp
@@ -63,14 +64,57 @@ def step_velocity(ve, vn, we, wn, rho, sin_ae, sin_an, cos_beta, dt, k_area_over
         f = v1 / s0  # eq. (5)
         return v0e * f, v0n * f
     cdt = c * dt
-    pe = ve + cdt * we + g * sin_ae * dt
-    pn = vn + cdt * wn + g * sin_an * dt
+    pe = ve + cdt * we + a_e * dt
+    pn = vn + cdt * wn + a_n * dt
     sp = math.sqrt(pe * pe + pn * pn)
     s1 = sp - a_fric * dt
     if s1 <= 0.0 or sp == 0.0:  # friction can hold the rover: static clamp
         return 0.0, 0.0
     f = s1 / (sp * (1.0 + cdt))
     return pe * f, pn * f
+
+
+# ---------------------------------------------------------------- counter-based random numbers
+# A rover's random stream is a pure function of (seed, rover index, step, lane): no state is
+# carried between chunks, threads or workers, so a rover's path never depends on them.
+
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_G = np.uint64(0x9E3779B97F4A7C15)
+
+
+@nb.njit(cache=True, inline="always")
+def _mix64(z):
+    """SplitMix64 finaliser (Steele, Lea & Flood 2014): a bijective avalanche mix of 64 bits."""
+    z = (z ^ (z >> np.uint64(30))) * _M1
+    z = (z ^ (z >> np.uint64(27))) * _M2
+    return z ^ (z >> np.uint64(31))
+
+
+@nb.njit(cache=True, inline="always")
+def counter_uniform(seed, rover, step, lane):
+    """Uniform (0, 1) from the counter (seed, rover, step, lane); all arguments non-negative ints."""
+    z = _mix64(np.uint64(seed) ^ _mix64(np.uint64(rover) * _G + np.uint64(lane)))
+    z = _mix64(z ^ (np.uint64(step) * _G))
+    return (float(z >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+
+
+@nb.njit(cache=True, inline="always")
+def counter_normal_pair(seed, rover, step, lane):
+    """Two independent standard normals (Box-Muller) from lanes 2*lane and 2*lane + 1."""
+    u1 = counter_uniform(seed, rover, step, 2 * lane)
+    u2 = counter_uniform(seed, rover, step, 2 * lane + 1)
+    r = math.sqrt(-2.0 * math.log(u1))
+    return r * math.cos(2.0 * math.pi * u2), r * math.sin(2.0 * math.pi * u2)
+
+
+@nb.njit(cache=True)
+def counter_normals(seed, rover, n_steps, lane):
+    """Array of the normal pairs a rover sees at steps 0..n_steps-1 (for tests)."""
+    out = np.empty((n_steps, 2))
+    for i in range(n_steps):
+        out[i, 0], out[i, 1] = counter_normal_pair(seed, rover, i, lane)
+    return out
 
 
 @nb.njit(cache=True, inline="always", fastmath=FASTMATH)
@@ -232,10 +276,11 @@ def _axis(x, x0, inv_dx, n, cyclic):
 
 
 @nb.njit(cache=True, inline="always", fastmath=FASTMATH)
-def climate_sample(ls, ut, lat, lon, fields, cgeom):
-    """Wind (u, v) [m/s] and ln(rho reduced to the areoid) at one place and time.
+def climate_sample(ls, ut, lat, lon, fields, cgeom, with_sd):
+    """Wind (u, v) [m/s], ln(rho reduced to the areoid) and wind SD (su, sv) [m/s] at one
+    place and time; the SD channels are read only when ``with_sd``.
 
-    ``fields`` is (n_lat, n_lon, n_season, n_ut, 3) float32 holding (u, v, ln rho0): place-major,
+    ``fields`` is (n_lat, n_lon, n_season, n_ut, 5) float32 holding (u, v, ln rho0, su, sv): place-major,
     so a rover that stays in a cell for hours reads the same few kilobytes.
     ``cgeom`` = (ls0, 1/dls, ut0, 1/dut, lat0, 1/dlat, lon0, 1/dlon) (inverse steps: the hot
     loop multiplies). Season [deg Ls] and UT [h] are cyclic, longitude cyclic, latitude
@@ -253,6 +298,8 @@ def climate_sample(ls, ut, lat, lon, fields, cgeom):
     u = 0.0
     v = 0.0
     q = 0.0
+    su = 0.0
+    sv = 0.0
     for c in range(4):
         yc = y1 if c & 2 else y0
         xc = x1 if c & 1 else x0
@@ -263,7 +310,12 @@ def climate_sample(ls, ut, lat, lon, fields, cgeom):
                    + w10 * fields[yc, xc, s1, t0, 1] + w11 * fields[yc, xc, s1, t1, 1])
         q += wc * (w00 * fields[yc, xc, s0, t0, 2] + w01 * fields[yc, xc, s0, t1, 2]
                    + w10 * fields[yc, xc, s1, t0, 2] + w11 * fields[yc, xc, s1, t1, 2])
-    return u, v, q
+        if with_sd:
+            su += wc * (w00 * fields[yc, xc, s0, t0, 3] + w01 * fields[yc, xc, s0, t1, 3]
+                        + w10 * fields[yc, xc, s1, t0, 3] + w11 * fields[yc, xc, s1, t1, 3])
+            sv += wc * (w00 * fields[yc, xc, s0, t0, 4] + w01 * fields[yc, xc, s0, t1, 4]
+                        + w10 * fields[yc, xc, s1, t0, 4] + w11 * fields[yc, xc, s1, t1, 4])
+    return u, v, q, su, sv
 
 
 @nb.njit(cache=True, inline="always", fastmath=FASTMATH)
@@ -289,7 +341,7 @@ def integrate_series(v0e, v0n, we, wn, rho, sin_ae, sin_an, cos_beta, dt, k_area
     ve[0] = v0e
     vn[0] = v0n
     for i in range(n):
-        ve[i + 1], vn[i + 1] = step_velocity(ve[i], vn[i], we[i], wn[i], rho[i], sin_ae[i], sin_an[i],
+        ve[i + 1], vn[i + 1] = step_velocity(ve[i], vn[i], we[i], wn[i], rho[i], g * sin_ae[i], g * sin_an[i],
                                              cos_beta[i], dt, k_area_over_m, g, mu, scheme)
     return ve, vn
 
@@ -299,24 +351,60 @@ def integrate_series(v0e, v0n, we, wn, rho, sin_ae, sin_an, cos_beta, dt, k_area
 # the cached function, so the swarm loop must live beside the functions it inlines.
 
 # per-rover state columns of the ``state`` array
-S_LAT, S_LON, S_VE, S_VN, S_DIST, S_MOVING, S_VMAX, S_TIME = range(8)
-N_STATE = 8
+(S_LAT, S_LON, S_VE, S_VN, S_DIST, S_MOVING, S_VMAX, S_TIME, S_DAYDIST, S_PROP_J, S_ARRIVED,
+ S_LT_PREV, S_XU_F, S_XV_F, S_XU_D, S_XV_D, S_ARRIVAL_T, S_BRAKED) = range(18)
+N_STATE = 18
+
+# guidance parameter vector ``gp`` (see sim_core.params.Guidance)
+(G_ACTIVE, G_NIGHT, G_DAY_START, G_DAY_END, G_TLAT, G_TLON, G_STOP_M, G_HOLD_COS, G_DAY_CAP_M,
+ G_STEER, G_THRUST, G_MU_STATIC, G_PROP_KG, G_TARGET) = range(14)
+N_GUIDANCE = 14
+
+# variability parameter vector ``vp`` (see sim_core.params.Variability)
+V_ON, V_SCALE, V_A_FAST, V_A_DAY, V_FRAC_DAY, V_EVERY, V_SEED = range(7)
+N_VARIABILITY = 7
+
+
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+def _bearing(lat, lon, tlat, tlon):
+    """Unit vector (east, north) of the great-circle course to the target, and the distance
+    [rad] to it (haversine)."""
+    p1 = lat * DEG
+    p2 = tlat * DEG
+    dl = (tlon - lon) * DEG
+    be = math.sin(dl) * math.cos(p2)
+    bn = math.cos(p1) * math.sin(p2) - math.sin(p1) * math.cos(p2) * math.cos(dl)
+    nb_ = math.sqrt(be * be + bn * bn)
+    a = math.sin(0.5 * (p2 - p1)) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(0.5 * dl) ** 2
+    d = 2.0 * math.asin(min(1.0, math.sqrt(a)))
+    if nb_ == 0.0:
+        return 0.0, 0.0, d
+    return be / nb_, bn / nb_, d
 
 
 @nb.njit(cache=True, parallel=True, fastmath=FASTMATH)
-def propagate_swarm(state, n_steps, dt, out_every, scheme,
+def propagate_swarm(state, rover_ids, n_steps, dt, out_every, scheme,
                     k_area_over_m, g, mu, radius,
                     height, tgeom, fields, cgeom, inv_scale_height,
-                    ls_tab, ut_tab, table_dt,
+                    ls_tab, ut_tab, table_dt, gp, vp,
                     out_lat, out_lon):
     """Advance every rover ``n_steps[r]`` steps of ``dt`` [s] from its ``state`` row.
 
-    state : (n, N_STATE) float64, updated in place: lat [deg], lon [deg], ve, vn [m/s],
-        distance [m], moving time [s], max speed [m/s], elapsed time [s].
+    state : (n, N_STATE) float64, updated in place (columns S_*): position [deg], velocity
+        [m/s], distance [m], moving time [s], max speed [m/s], elapsed time [s], distance in the
+        current local sol [m], propulsion energy [J], arrived flag, previous local time [h],
+        wind-perturbation states (fast and day-to-day Ornstein-Uhlenbeck, unit variance),
+        first arrival time at the target [s] (-1: never), time braked [s].
+    rover_ids : (n,) global rover indices (key of the counter-based random streams).
+    gp, vp : guidance and variability parameter vectors (layouts G_* and V_*).
     out_lat, out_lon : (n, n_out) float32, trajectory every ``out_every`` steps; column k
         holds the position at t = k out_every dt. Columns past a rover's life are untouched.
     """
     n = state.shape[0]
+    guided = gp[G_ACTIVE] != 0.0
+    varied = vp[V_ON] != 0.0
+    seed = np.int64(vp[V_SEED])
+    every = np.int64(vp[V_EVERY])
     for r in nb.prange(n):
         lat = state[r, S_LAT]
         lon = state[r, S_LON]
@@ -326,18 +414,106 @@ def propagate_swarm(state, n_steps, dt, out_every, scheme,
         moving = state[r, S_MOVING]
         vmax = state[r, S_VMAX]
         t = state[r, S_TIME]
+        daydist = state[r, S_DAYDIST]
+        prop_j = state[r, S_PROP_J]
+        arrived = state[r, S_ARRIVED]
+        lt_prev = state[r, S_LT_PREV]
+        xuf = state[r, S_XU_F]
+        xvf = state[r, S_XV_F]
+        xud = state[r, S_XU_D]
+        xvd = state[r, S_XV_D]
+        t_arr = state[r, S_ARRIVAL_T]
+        braked = state[r, S_BRAKED]
+        rid = rover_ids[r]
         out_lat[r, 0] = lat
         out_lon[r, 0] = lon
         countdown = out_every
         k = 0
+        i0 = np.int64(t / dt + 0.5)  # global step index of this call's first step
         for i in range(n_steps[r]):
+            step = i0 + i
             h, sae, san, cb = terrain_sample(lat, lon, height, tgeom, radius)
             ls = table_value(ls_tab, t, table_dt)
             ut = table_value(ut_tab, t, table_dt)
-            we, wn, lnrho0 = climate_sample(ls, ut, lat, lon, fields, cgeom)
+            we, wn, lnrho0, su, sv = climate_sample(ls, ut, lat, lon, fields, cgeom, varied)
+            if varied:
+                if step % every == 0:  # refresh the OU states (exact discretisation)
+                    n1, n2 = counter_normal_pair(seed, rid, step, 0)
+                    n3, n4 = counter_normal_pair(seed, rid, step, 1)
+                    if step == 0:  # start in the stationary distribution
+                        xuf, xvf, xud, xvd = n1, n2, n3, n4
+                    else:
+                        af = vp[V_A_FAST]
+                        ad = vp[V_A_DAY]
+                        bf = math.sqrt(1.0 - af * af)
+                        bd = math.sqrt(1.0 - ad * ad)
+                        xuf = af * xuf + bf * n1
+                        xvf = af * xvf + bf * n2
+                        xud = ad * xud + bd * n3
+                        xvd = ad * xvd + bd * n4
+                fd = vp[V_FRAC_DAY]
+                cf = math.sqrt(1.0 - fd)
+                cd = math.sqrt(fd)
+                we += vp[V_SCALE] * su * (cf * xuf + cd * xud)
+                wn += vp[V_SCALE] * sv * (cf * xvf + cd * xvd)
             rho = math.exp(lnrho0 - h * inv_scale_height)  # hydrostatic: rover height vs areoid
-            ve1, vn1 = step_velocity(ve, vn, we, wn, rho, sae, san, cb, dt, k_area_over_m, g, mu, scheme)
-            if scheme == EULER:
+            a_e = g * sae
+            a_n = g * san
+            brake = False
+            if guided:
+                lt = ut + lon / 15.0
+                lt = lt - math.floor(lt / 24.0) * 24.0
+                if lt < lt_prev:  # local midnight passed: a new sol for the daily cap
+                    daydist = 0.0
+                lt_prev = lt
+                if gp[G_NIGHT] != 0.0 and not (gp[G_DAY_START] <= lt < gp[G_DAY_END]):
+                    brake = True
+                if gp[G_DAY_CAP_M] > 0.0 and daydist >= gp[G_DAY_CAP_M]:
+                    brake = True
+                if gp[G_TARGET] != 0.0:
+                    be, bn, dtar = _bearing(lat, lon, gp[G_TLAT], gp[G_TLON])
+                    if dtar * radius <= gp[G_STOP_M]:
+                        if t_arr < 0.0:
+                            t_arr = t
+                        arrived = 1.0
+                    if arrived != 0.0 and gp[G_STOP_M] > 0.0:
+                        brake = True
+                    wmag = math.sqrt(we * we + wn * wn)
+                    if gp[G_HOLD_COS] <= 1.0 and wmag > 0.0 and (we * be + wn * bn) < gp[G_HOLD_COS] * wmag:
+                        brake = True
+                    if gp[G_STEER] > 0.0:
+                        due = we - ve
+                        dun = wn - vn
+                        urel = math.sqrt(due * due + dun * dun)
+                        if urel > 0.0:
+                            # lateral force up to a fraction of the drag, on the target's side
+                            pe = -dun / urel
+                            pn = due / urel
+                            side = pe * be + pn * bn
+                            if side < 0.0:
+                                pe = -pe
+                                pn = -pn
+                            drag_acc = k_area_over_m * rho * urel * urel
+                            frac = gp[G_STEER] * min(1.0, abs(side) * 4.0)
+                            a_e += frac * drag_acc * pe
+                            a_n += frac * drag_acc * pn
+                    if gp[G_THRUST] > 0.0 and arrived == 0.0:
+                        a_e += gp[G_THRUST] * be
+                        a_n += gp[G_THRUST] * bn
+                if gp[G_MU_STATIC] > mu and ve == 0.0 and vn == 0.0:
+                    # breakaway: at rest the drive must beat static friction mu_s
+                    c0 = k_area_over_m * rho * math.sqrt(we * we + wn * wn)
+                    de0 = c0 * we + a_e
+                    dn0 = c0 * wn + a_n
+                    if de0 * de0 + dn0 * dn0 <= (g * gp[G_MU_STATIC] * cb) ** 2:
+                        brake = True
+            if brake:
+                ve1 = 0.0
+                vn1 = 0.0
+                braked += dt
+            else:
+                ve1, vn1 = step_velocity(ve, vn, we, wn, rho, a_e, a_n, cb, dt, k_area_over_m, g, mu, scheme)
+            if scheme == EULER or brake:
                 de = ve1 * dt  # paper: dx = v^i dt
                 dn = vn1 * dt
             else:
@@ -348,7 +524,14 @@ def propagate_swarm(state, n_steps, dt, out_every, scheme,
                 moving += dt
                 if speed > vmax:
                     vmax = speed
-            dist += math.sqrt(de * de + dn * dn)
+            ds = math.sqrt(de * de + dn * dn)
+            dist += ds
+            if guided:
+                daydist += ds
+                if gp[G_THRUST] > 0.0 and gp[G_TARGET] != 0.0 and arrived == 0.0 and not brake:
+                    # electrical energy of the thrust: work F ds / efficiency, F = m a_T,
+                    # G_PROP_KG = m / efficiency
+                    prop_j += gp[G_THRUST] * ds * gp[G_PROP_KG]
             lat, lon, ve, vn = advance_position(lat, lon, ve1, vn1, de, dn, radius)
             t += dt
             countdown -= 1
@@ -366,3 +549,13 @@ def propagate_swarm(state, n_steps, dt, out_every, scheme,
         state[r, S_MOVING] = moving
         state[r, S_VMAX] = vmax
         state[r, S_TIME] = t
+        state[r, S_DAYDIST] = daydist
+        state[r, S_PROP_J] = prop_j
+        state[r, S_ARRIVED] = arrived
+        state[r, S_LT_PREV] = lt_prev
+        state[r, S_XU_F] = xuf
+        state[r, S_XV_F] = xvf
+        state[r, S_XU_D] = xud
+        state[r, S_XV_D] = xvd
+        state[r, S_ARRIVAL_T] = t_arr
+        state[r, S_BRAKED] = braked
