@@ -40,7 +40,7 @@ def main() -> None:
         num["integrator"] = args.integrator
     p = from_dict({"mission": {"n_rovers": args.rovers, "lifetime": {"mean_sols": args.sols}}, "numerics": num})
     t = time.perf_counter()
-    env = build_environment(p.environment)
+    env = build_environment(p.environment, p.rover.radius_m)
     t_env = time.perf_counter() - t
     t = time.perf_counter()
     simulate(from_dict({"mission": {"n_rovers": 2, "duration_sols": 0.01}, "numerics": num}), environment=env)

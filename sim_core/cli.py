@@ -43,7 +43,7 @@ def _simulate(args) -> int:
     from .products import save_products
 
     try:
-        env = build_environment(params.environment)
+        env = build_environment(params.environment, params.rover.radius_m)
     except (TerrainFileError, OSError) as exc:
         print(f"tumbleweed: cannot load terrain: {exc}", file=sys.stderr)
         return 3

@@ -183,7 +183,7 @@ def simulate_chunk(params: SimulationParams, start: int, stop: int, *,
     if not 0 <= start < stop <= params.mission.n_rovers:
         raise ValueError(f"chunk [{start}, {stop}) outside 0..{params.mission.n_rovers}")
     t_wall = time.perf_counter()
-    terrain, climate = environment if environment is not None else build_environment(params.environment)
+    terrain, climate = environment if environment is not None else build_environment(params.environment, params.rover.radius_m)
     kin = kernel_inputs(terrain, climate)
     num = params.numerics
     dt = num.dt_s

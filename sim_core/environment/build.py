@@ -3,22 +3,41 @@
 from __future__ import annotations
 
 import functools
+import os
 
 from ..params import Environment
 from .climate import ClimateGrid, reference_climate, uniform_climate
+from .mcd import read_mcd
 from .terrain import TerrainGrid, constant_slope_terrain, flat_terrain, load_terrain
 
 __all__ = ["build_environment"]
 
 
 @functools.lru_cache(maxsize=4)
+def _terrain(terrain_spec: str) -> TerrainGrid:
+    return load_terrain(None if terrain_spec == "builtin" else terrain_spec)
+
+
+@functools.lru_cache(maxsize=4)
 def _reference(terrain_spec: str, variant: str) -> tuple[TerrainGrid, ClimateGrid]:
-    terrain = load_terrain(None if terrain_spec == "builtin" else terrain_spec)
+    terrain = _terrain(terrain_spec)
     return terrain, reference_climate(terrain, variant=variant)
 
 
-def build_environment(env: Environment) -> tuple[TerrainGrid, ClimateGrid]:
-    """Terrain and climate for ``env`` (built once per process and cached for ``mars``)."""
+@functools.lru_cache(maxsize=8)
+def _mcd(terrain_spec: str, mcd_dir: str, scenario: str, rover_height_m: float) -> tuple[TerrainGrid, ClimateGrid]:
+    # the prepared months are also cached on disk (sim_core.environment.mcd); this keeps the
+    # assembled grid for the life of the process, like the reference climate
+    terrain = _terrain(terrain_spec)
+    return terrain, read_mcd(mcd_dir, scenario, terrain=terrain, rover_height_m=rover_height_m)
+
+
+def build_environment(env: Environment, rover_height_m: float = 2.5) -> tuple[TerrainGrid, ClimateGrid]:
+    """Terrain and climate for ``env`` (built once per process and cached for ``mars``).
+
+    ``rover_height_m`` is the height of the rover's centre [m] (its radius), where the MCD
+    near-surface wind is evaluated; the reference climate is defined at that height already.
+    """
     if env.kind == "uniform":
         u = env.uniform
         if u.slope_east_rad == 0.0 and u.slope_north_rad == 0.0:
@@ -26,5 +45,8 @@ def build_environment(env: Environment) -> tuple[TerrainGrid, ClimateGrid]:
         else:
             terrain = constant_slope_terrain(u.slope_east_rad, u.slope_north_rad)
         return terrain, uniform_climate(u.wind_east_ms, u.wind_north_ms, u.density_kgm3)
+    if env.climate == "mcd":
+        return _mcd(env.terrain, os.path.abspath(os.path.expanduser(str(env.mcd_dir))), env.mcd_scenario,
+                    float(rover_height_m))
     variant = "dust_storm" if env.climate == "reference-dust-storm" else "climatology"
     return _reference(env.terrain, variant)

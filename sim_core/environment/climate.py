@@ -111,6 +111,14 @@ class ClimateGrid:
             _regular(getattr(self, ax), ax)
 
     def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Cached :meth:`_pack` (a grid is immutable; packing 100 MB costs ~0.3 s)."""
+        cached = self.__dict__.get("_kernel_cache")
+        if cached is None:
+            cached = self._pack()
+            object.__setattr__(self, "_kernel_cache", cached)  # frozen dataclass: memo only
+        return cached
+
+    def _pack(self) -> tuple[np.ndarray, np.ndarray]:
         """(fields, cgeom) for the kernel: fields (n_lat, n_lon, n_season, n_ut, 5) float32 of
         (u, v, ln rho0, sd_u, sd_v), place-major for cache locality; cgeom the 4 axis (origin, 1/step) pairs."""
         shape = self.wind_east_ms.shape
@@ -128,14 +136,18 @@ class ClimateGrid:
 
     def checksum(self) -> str:
         """SHA-256 over the kernel inputs: identifies the climate data used by a run."""
+        cached = self.__dict__.get("_checksum_cache")
+        if cached is not None:
+            return cached
         fields, geo = self.kernel_arrays()
         h = hashlib.sha256(fields.tobytes())
         h.update(geo.tobytes())
         h.update(np.float64(self.scale_height_m).tobytes())
+        object.__setattr__(self, "_checksum_cache", h.hexdigest())
         return h.hexdigest()
 
     def replace(self, **changes) -> "ClimateGrid":
-        """A copy with some fields changed."""
+        """A copy with some fields changed (its kernel arrays are packed afresh)."""
         return dataclasses.replace(self, **changes)
 
 
