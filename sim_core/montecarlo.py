@@ -212,6 +212,7 @@ def simulate_chunk(params: SimulationParams, start: int, stop: int, *,
     state[:, K.S_ARRIVAL_T] = -1.0
     state[:, K.S_LT_PREV] = -1.0
     gp, vp = _control_vectors(params)
+    climate_every = max(1, int(round(num.climate_refresh_s / dt)))
     track_lat = np.full((n, n_out), np.nan, dtype=np.float32)
     track_lon = np.full((n, n_out), np.nan, dtype=np.float32)
     scheme = SCHEMES[num.integrator]
@@ -226,7 +227,7 @@ def simulate_chunk(params: SimulationParams, start: int, stop: int, *,
         propagate_swarm(state[sl], idx[sl], n_steps[sl], dt, out_every, scheme,
                         k_area_over_m, params.planet.gravity_ms2, r.rolling_friction, params.planet.radius_m,
                         kin["height"], kin["tgeom"], kin["fields"], kin["cgeom"], kin["inv_scale_height"],
-                        ls_tab, ut_tab, TIME_TABLE_STEP_S, gp, vp, track_lat[sl], track_lon[sl])
+                        ls_tab, ut_tab, TIME_TABLE_STEP_S, gp, vp, climate_every, track_lat[sl], track_lon[sl])
         steps_done += int(n_steps[sl].sum())
         if callback is not None:
             try:

@@ -206,11 +206,16 @@ class Numerics:
         order) or ``euler`` (the paper's explicit scheme, first order).
     dt_s : time step [s].
     output_interval_s : spacing of stored trajectory points [s] (rounded to a multiple of dt_s).
+    climate_refresh_s : a rover re-samples wind and density every this long [s] and holds them in
+        between; the climate grids resolve hours and ~100 km, so 60 s changes nothing measurable
+        and spares most of the look-up cost at small steps.
     """
 
     integrator: Literal["semi_implicit", "euler"] = _f("semi_implicit", doc="time integrator", choices=("semi_implicit", "euler"))
     dt_s: float = _f(20.0, unit="s", doc="time step", gt=0, le=3600)
     output_interval_s: float = _f(600.0, unit="s", doc="spacing of stored trajectory points", gt=0, le=1e7)
+    climate_refresh_s: float = _f(60.0, unit="s", doc="interval at which each rover re-samples the climate grid "
+                                  "(rounded to steps; at most every step)", gt=0, le=3600)
 
 
 @dataclass(frozen=True)

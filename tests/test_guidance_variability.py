@@ -45,7 +45,7 @@ def _run_kernel(p, env, n, n_steps):
     out = np.full((n, 2), np.nan, np.float32)
     K.propagate_swarm(state, np.arange(n), np.full(n, n_steps), p.numerics.dt_s, 10**9, 1, 0.5, 3.72, 0.05, R,
                       kin["height"], kin["tgeom"], kin["fields"], kin["cgeom"], kin["inv_scale_height"],
-                      ls, ut, 3600.0, gp, vp, out, out.copy())
+                      ls, ut, 3600.0, gp, vp, 1, out, out.copy())
     return state
 
 

@@ -124,8 +124,13 @@ def advance_position(lat, lon, ve, vn, de, dn, radius):
     Returns (lat, lon, ve, vn): the velocity is reversed when the rover crosses a pole,
     because the local east and north axes turn by 180 deg there.
     """
+    return _advance(lat, lon, ve, vn, de, dn, radius, math.cos(lat * DEG))
+
+
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+def _advance(lat, lon, ve, vn, de, dn, radius, coslat):
+    """:func:`advance_position` with cos(lat) supplied (the kernel computes it once a step)."""
     # The paper writes R_lon = R cos(q_lat/(180 pi)); that is a typo for R cos(q_lat pi/180).
-    coslat = math.cos(lat * DEG)
     if coslat < COSLAT_FLOOR:
         coslat = COSLAT_FLOOR
     lat_new = lat + dn * (360.0 / (2.0 * math.pi * radius))
@@ -172,6 +177,74 @@ def _row_step(height, i, j, nlat):
 
 
 @nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+def _terrain_locate(lat, lon, nlat, nlon, tgeom):
+    """Cell (i0, j0) and fractional position (fi, tj) of (lat, lon) on the height grid."""
+    fi = (lat - tgeom[0]) / tgeom[1]
+    if fi < 0.0:
+        fi = 0.0
+    elif fi > nlat - 1.0:
+        fi = nlat - 1.0
+    i0 = int(fi)
+    if i0 > nlat - 2:
+        i0 = max(nlat - 2, 0)
+    fj = (lon - tgeom[2]) / tgeom[3]
+    j = math.floor(fj)
+    return i0, _wrap_index(int(j), nlon), fi, fj - j
+
+
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+def _terrain_cell(height, i0, j0, nlat, nlon):
+    """The 12 numbers of one cell: corner heights and corner gradient steps [m]
+    (h00, h01, h10, h11, column steps c.., row steps r..)."""
+    i1 = min(i0 + 1, nlat - 1)
+    j1 = _wrap_index(j0 + 1, nlon)
+    jm = _wrap_index(j0 - 1, nlon)
+    jp = _wrap_index(j1 + 1, nlon)
+    a0 = float(height[i0, jm])
+    a1 = float(height[i0, j0])
+    a2 = float(height[i0, j1])
+    a3 = float(height[i0, jp])
+    b0 = float(height[i1, jm])
+    b1 = float(height[i1, j0])
+    b2 = float(height[i1, j1])
+    b3 = float(height[i1, jp])
+    return (a1, a2, b1, b2, 0.5 * (a2 - a0), 0.5 * (a3 - a1), 0.5 * (b2 - b0), 0.5 * (b3 - b1),
+            _row_step(height, i0, j0, nlat), _row_step(height, i0, j1, nlat),
+            _row_step(height, i1, j0, nlat), _row_step(height, i1, j1, nlat))
+
+
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+def _terrain_eval(cell, i0, fi, tj, coslat, tgeom, radius):
+    """Height and slope terms from a cell's 12 numbers (see :func:`terrain_sample`)."""
+    h00, h01, h10, h11, c00, c01, c10, c11, r00, r01, r10, r11 = cell
+    ti = fi - i0
+    w00 = (1.0 - ti) * (1.0 - tj)
+    w01 = (1.0 - ti) * tj
+    w10 = ti * (1.0 - tj)
+    w11 = ti * tj
+    h = w00 * h00 + w01 * h01 + w10 * h10 + w11 * h11
+    dh_di = w00 * r00 + w01 * r01 + w10 * r10 + w11 * r11
+    dh_dj = w00 * c00 + w01 * c01 + w10 * c10 + w11 * c11
+    if coslat < COSLAT_FLOOR:
+        coslat = COSLAT_FLOOR
+    gx = dh_dj / (tgeom[3] * DEG * radius * coslat)  # dh/dx_east
+    gy = dh_di / (tgeom[1] * DEG * radius)  # dh/dy_north (dlat is signed)
+    # sin(atan(-x)) and cos(atan(x)) without trigonometric calls
+    ie = 1.0 / math.sqrt(1.0 + gx * gx)
+    inn = 1.0 / math.sqrt(1.0 + gy * gy)
+    return h, -gx * ie, -gy * inn, ie * inn
+
+
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+def _clamped_coslat(lat, fi, nlat, tgeom):
+    """cos of the latitude, or of the outermost row's latitude beyond it: the grid has no data
+    closer to the pole, so the east spacing stays that of the polar row (32 m at 4 px/deg)."""
+    if fi <= 0.0 or fi >= nlat - 1.0:
+        return math.cos((tgeom[0] + fi * tgeom[1]) * DEG)
+    return math.cos(lat * DEG)
+
+
+@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
 def terrain_sample(lat, lon, height, tgeom, radius):
     """Height [m] and slope terms at (lat, lon) [deg] on a MOLA-style grid.
 
@@ -188,57 +261,9 @@ def terrain_sample(lat, lon, height, tgeom, radius):
         return 0.0, tgeom[5], tgeom[6], tgeom[7]
     nlat = height.shape[0]
     nlon = height.shape[1]
-    fi = (lat - tgeom[0]) / tgeom[1]
-    if fi < 0.0:
-        fi = 0.0
-    elif fi > nlat - 1.0:
-        fi = nlat - 1.0
-    i0 = int(fi)
-    if i0 > nlat - 2:
-        i0 = max(nlat - 2, 0)
-    i1 = min(i0 + 1, nlat - 1)
-    ti = fi - i0
-    fj = (lon - tgeom[2]) / tgeom[3]
-    j = math.floor(fj)
-    tj = fj - j
-    j0 = _wrap_index(int(j), nlon)
-    j1 = _wrap_index(j0 + 1, nlon)
-    jm = _wrap_index(j0 - 1, nlon)
-    jp = _wrap_index(j1 + 1, nlon)
-    w00 = (1.0 - ti) * (1.0 - tj)
-    w01 = (1.0 - ti) * tj
-    w10 = ti * (1.0 - tj)
-    w11 = ti * tj
-    a0 = float(height[i0, jm])
-    a1 = float(height[i0, j0])
-    a2 = float(height[i0, j1])
-    a3 = float(height[i0, jp])
-    b0 = float(height[i1, jm])
-    b1 = float(height[i1, j0])
-    b2 = float(height[i1, j1])
-    b3 = float(height[i1, jp])
-    h = w00 * a1 + w01 * a2 + w10 * b1 + w11 * b2
-    c00 = 0.5 * (a2 - a0)
-    c01 = 0.5 * (a3 - a1)
-    c10 = 0.5 * (b2 - b0)
-    c11 = 0.5 * (b3 - b1)
-    r00 = _row_step(height, i0, j0, nlat)
-    r01 = _row_step(height, i0, j1, nlat)
-    r10 = _row_step(height, i1, j0, nlat)
-    r11 = _row_step(height, i1, j1, nlat)
-    dh_di = w00 * r00 + w01 * r01 + w10 * r10 + w11 * r11
-    dh_dj = w00 * c00 + w01 * c01 + w10 * c10 + w11 * c11
-    # metric at the clamped latitude: beyond the outermost row the grid has no data closer
-    # to the pole, so the east spacing stays that of the polar row (32 m at 4 px/deg)
-    coslat = math.cos((tgeom[0] + fi * tgeom[1]) * DEG)
-    if coslat < COSLAT_FLOOR:
-        coslat = COSLAT_FLOOR
-    gx = dh_dj / (tgeom[3] * DEG * radius * coslat)  # dh/dx_east
-    gy = dh_di / (tgeom[1] * DEG * radius)  # dh/dy_north (dlat is signed)
-    # sin(atan(-x)) and cos(atan(x)) without trigonometric calls
-    ie = 1.0 / math.sqrt(1.0 + gx * gx)
-    inn = 1.0 / math.sqrt(1.0 + gy * gy)
-    return h, -gx * ie, -gy * inn, ie * inn
+    i0, j0, fi, tj = _terrain_locate(lat, lon, nlat, nlon, tgeom)
+    cell = _terrain_cell(height, i0, j0, nlat, nlon)
+    return _terrain_eval(cell, i0, fi, tj, _clamped_coslat(lat, fi, nlat, tgeom), tgeom, radius)
 
 
 @nb.njit(cache=True)
@@ -386,7 +411,7 @@ def _bearing(lat, lon, tlat, tlon):
 def propagate_swarm(state, rover_ids, n_steps, dt, out_every, scheme,
                     k_area_over_m, g, mu, radius,
                     height, tgeom, fields, cgeom, inv_scale_height,
-                    ls_tab, ut_tab, table_dt, gp, vp,
+                    ls_tab, ut_tab, table_dt, gp, vp, climate_every,
                     out_lat, out_lon):
     """Advance every rover ``n_steps[r]`` steps of ``dt`` [s] from its ``state`` row.
 
@@ -397,6 +422,8 @@ def propagate_swarm(state, rover_ids, n_steps, dt, out_every, scheme,
         first arrival time at the target [s] (-1: never), time braked [s].
     rover_ids : (n,) global rover indices (key of the counter-based random streams).
     gp, vp : guidance and variability parameter vectors (layouts G_* and V_*).
+    climate_every : the climate (wind, density, SD) is sampled every this many steps and held
+        in between (the grids resolve hours and ~100 km; a rover moves metres per step).
     out_lat, out_lon : (n, n_out) float32, trajectory every ``out_every`` steps; column k
         holds the position at t = k out_every dt. Columns past a rover's life are untouched.
     """
@@ -430,12 +457,40 @@ def propagate_swarm(state, rover_ids, n_steps, dt, out_every, scheme,
         countdown = out_every
         k = 0
         i0 = np.int64(t / dt + 0.5)  # global step index of this call's first step
+        climate_due = 0
+        ut = 0.0
+        we_m = 0.0
+        wn_m = 0.0
+        lnrho0 = 0.0
+        su = 0.0
+        sv = 0.0
+        nlat = height.shape[0]
+        nlon = height.shape[1]
+        const_ground = tgeom[4] != 0.0
+        ci = -1
+        cj = -1
+        cell = _terrain_cell(height, 0, 0, nlat, nlon)
         for i in range(n_steps[r]):
             step = i0 + i
-            h, sae, san, cb = terrain_sample(lat, lon, height, tgeom, radius)
-            ls = table_value(ls_tab, t, table_dt)
-            ut = table_value(ut_tab, t, table_dt)
-            we, wn, lnrho0, su, sv = climate_sample(ls, ut, lat, lon, fields, cgeom, varied)
+            coslat = math.cos(lat * DEG)
+            if const_ground:
+                h, sae, san, cb = 0.0, tgeom[5], tgeom[6], tgeom[7]
+            else:
+                ti0, tj0, fi, tj = _terrain_locate(lat, lon, nlat, nlon, tgeom)
+                if ti0 != ci or tj0 != cj:  # entered another cell: load its 12 numbers once
+                    ci = ti0
+                    cj = tj0
+                    cell = _terrain_cell(height, ci, cj, nlat, nlon)
+                clat = coslat if 0.0 < fi < nlat - 1.0 else _clamped_coslat(lat, fi, nlat, tgeom)
+                h, sae, san, cb = _terrain_eval(cell, ci, fi, tj, clat, tgeom, radius)
+            if climate_due == 0:
+                climate_due = climate_every
+                ls = table_value(ls_tab, t, table_dt)
+                ut = table_value(ut_tab, t, table_dt)
+                we_m, wn_m, lnrho0, su, sv = climate_sample(ls, ut, lat, lon, fields, cgeom, varied)
+            climate_due -= 1
+            we = we_m
+            wn = wn_m
             if varied:
                 if step % every == 0:  # refresh the OU states (exact discretisation)
                     n1, n2 = counter_normal_pair(seed, rid, step, 0)
@@ -461,7 +516,7 @@ def propagate_swarm(state, rover_ids, n_steps, dt, out_every, scheme,
             a_n = g * san
             brake = False
             if guided:
-                lt = ut + lon / 15.0
+                lt = table_value(ut_tab, t, table_dt) + lon / 15.0
                 lt = lt - math.floor(lt / 24.0) * 24.0
                 if lt < lt_prev:  # local midnight passed: a new sol for the daily cap
                     daydist = 0.0
@@ -532,7 +587,7 @@ def propagate_swarm(state, rover_ids, n_steps, dt, out_every, scheme,
                     # electrical energy of the thrust: work F ds / efficiency, F = m a_T,
                     # G_PROP_KG = m / efficiency
                     prop_j += gp[G_THRUST] * ds * gp[G_PROP_KG]
-            lat, lon, ve, vn = advance_position(lat, lon, ve1, vn1, de, dn, radius)
+            lat, lon, ve, vn = _advance(lat, lon, ve1, vn1, de, dn, radius, coslat)
             t += dt
             countdown -= 1
             if countdown == 0:
