@@ -55,10 +55,32 @@ def _simulate(args) -> int:
     print(format_table10(stats))
     print(f"{result.rover_steps:.3e} rover-steps in {result.wall_time_s:.2f} s "
           f"({result.rover_steps / max(result.wall_time_s, 1e-9) / 1e6:.1f} M rover-steps/s)")
-    paths = save_products(result, args.out, terrain=env[0])
+    from .metrics.mission import mission_metrics
+
+    metrics = mission_metrics(result, env[1]) if params.metrics.enabled else None
+    if metrics is not None:
+        print(_metrics_summary(metrics))
+    paths = save_products(result, args.out, terrain=env[0], metrics=metrics)
     for k, v in paths.items():
         print(f"{k}: {v}")
     return 0
+
+
+def _metrics_summary(m: dict) -> str:
+    """A few headline mission metrics (the full set is in stats.json)."""
+    lines = []
+    cov = m.get("coverage") or {}
+    if cov.get("global_fraction") is not None:
+        lines.append(f"coverage: {100 * cov['global_fraction']:.3f} % of Mars (union of footprints), "
+                     f"overlap {cov.get('overlap') or float('nan'):.2f}")
+    pw = m.get("power") or {}
+    if isinstance(pw.get("battery_needed_wh"), dict):
+        lines.append(f"power: battery needed (worst night) {pw['battery_needed_wh'].get('max', float('nan')):.1f} Wh, "
+                     f"negative-margin rover-sols {100 * (pw.get('negative_margin_fraction') or 0):.1f} %")
+    tm = m.get("telemetry") or {}
+    if tm.get("fraction_returned") is not None:
+        lines.append(f"telemetry: {100 * tm['fraction_returned']:.1f} % of data returned")
+    return "\n".join(lines)
 
 
 def _verify(args) -> int:

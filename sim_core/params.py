@@ -429,6 +429,12 @@ def validate(p: SimulationParams) -> SimulationParams:
         raise ParameterError("environment.terrain", "must be 'builtin' or a file path")
     if e.climate == "mcd" and not e.mcd_dir:
         raise ParameterError("environment.mcd_dir", "is required when environment.climate is 'mcd'")
+    g = p.guidance
+    if g.day_start_h >= g.day_end_h and g.stop_at_night:
+        raise ParameterError("guidance.day_end_h", f"must be after guidance.day_start_h ({g.day_start_h} h)")
+    from .metrics.config import check_metrics_config
+
+    check_metrics_config(p.metrics)
     return p
 
 

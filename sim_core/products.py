@@ -18,11 +18,15 @@ __all__ = ["save_products", "PRODUCT_FILES"]
 PRODUCT_FILES = {"stats": "stats.json", "trajectories": "trajectories.nc", "map": "map.png"}
 
 
-def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None) -> dict[str, str]:
+def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None,
+                  climate=None, metrics: dict | None = None) -> dict[str, str]:
     """Write ``stats.json``, ``trajectories.nc`` and ``map.png`` into ``out_dir``.
 
     Each file is written atomically; returns {product: path}. The map is drawn over
     ``terrain`` (the built-in MOLA grid for a uniform environment, which has no relief).
+    ``stats.json`` carries the mission metrics (coverage, reachability, network, power,
+    telemetry) when ``params.metrics.enabled``: ``metrics`` if given, else computed here with
+    ``climate`` (for the dust opacity of the power budget).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -31,6 +35,12 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
     doc = {"statistics": stats, "parameters": to_dict(p), "seed": p.seed,
            "wall_time_s": result.wall_time_s, "completed": result.completed,
            "provenance": result.provenance}
+    if metrics is None and p.metrics.enabled:
+        from .metrics.mission import mission_metrics
+
+        metrics = mission_metrics(result, climate)
+    if metrics is not None:
+        doc["metrics"] = metrics
     paths = {k: str(out / v) for k, v in PRODUCT_FILES.items()}
     write_json(paths["stats"], doc)
     table = per_rover_table(result)

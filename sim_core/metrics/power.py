@@ -1,0 +1,383 @@
+"""Solar power budget after Appelbaum & Flood (NASA TM-102299 1989, TM-103623 "Update 1990").
+
+Irradiance (W m^-2) at areocentric longitude Ls, latitude phi, Mars solar time T (Mars hours,
+1/24 sol, the papers' convention), dust optical depth tau and albedo al:
+
+* top of atmosphere, normal to the sun: G_ob = 590 (1 + e cos(Ls - 248 deg))^2 / (1 - e^2)^2,
+  e = 0.093377 (590 = 1371 / 1.5236915^2): 494 (aphelion) to 718 W m^-2 (perihelion);
+* declination sin(delta) = sin(24.936 deg) sin(Ls); hour angle omega = 15 T - 180 deg;
+  cos z = sin phi sin delta + cos phi cos delta cos omega;
+* global on a horizontal surface G_h = G_ob cos z f(z, tau, al) / (1 - al), with f Pollack's
+  normalised net flux function in its published polynomial form (Update 1990, Table IV):
+  f / (1 - al) = sum_{i,j<=5, k<=1} p_ijk tau^i (z/100)^j al^k (mean error ~0.7 %, up to ~7 % at
+  z >= 80 deg and tau > 5; tau is clipped to [0, 6], the fitted range);
+* beam normal G_b = G_ob exp(-tau / cos z) (Beer's law), diffuse G_dh = G_h - G_b cos z (>= 0).
+
+Cells (``orientation``): ``horizontal``: G_h. ``sphere``: cells of total area A covering a
+sphere uniformly; the sphere's projected area is A/4 in every direction, so beam gives
+A G_b / 4; an isotropic sky (radiance G_dh / pi over the upper hemisphere) gives A G_dh / 2 and
+isotropic ground reflection (radiance al G_h / pi below) A al G_h / 2. ``tumbling_flat``: a flat
+panel of area A in uniformly random orientation receives on average <max(0, cos theta)> = 1/4
+of each direction's flux, hence exactly the same mean as ``sphere``. Shadowing by the rover
+itself and the ground contact are neglected.
+
+Electrical power P = eta * loss_factor * (1 - d)^n * A * G_eff with n the sols since the start.
+Self-propulsion energy reported by the kernel (``SwarmResult.propulsion_energy_j``) is charged
+as a constant extra load, spread evenly over the rover's life.
+
+Budget along each track (samples every output step; rectangle rule, each alive sample stands
+for one step): per rover and *local* sol (local true solar midnight to midnight at the rover,
+longitude unwrapped along the track) the energy generated, the load energy (load_day_w while
+the sun is up, load_night_w otherwise) and the margin; per night (local noon to noon) the
+battery energy needed to get through it, the maximum drawdown of the cumulative energy
+balance. Only complete local sols / nights (>= 98 % of a sol of alive samples) enter the
+statistics. Energies are in Wh of real time (1 h = 3600 s).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import marstime
+from ..constants import SOL_S
+from .config import PowerConfig
+from .coverage import _summary, track_arrays
+from .reachability import wilson_interval
+
+__all__ = ["ECCENTRICITY", "OBLIQUITY_DEG", "LS_PERIHELION_DEG", "NET_FLUX_COEFFS",
+           "toa_flux", "declination_deg", "cos_zenith", "net_flux", "global_horizontal",
+           "beam_normal", "irradiance_components", "cell_irradiance", "daily_insolation_h",
+           "interpolate_climate", "power_metrics"]
+
+#: Mars orbital eccentricity used by Appelbaum & Flood [-].
+ECCENTRICITY = 0.093377
+#: Obliquity used by Appelbaum & Flood [deg].
+OBLIQUITY_DEG = 24.936
+#: Ls of perihelion in the G_ob formula [deg].
+LS_PERIHELION_DEG = 248.0
+#: Mean TOA flux at Mars, 1371 / 1.5236915^2 [W m^-2].
+G_MEAN = 590.0
+
+#: Pollack normalised net flux polynomial coefficients p[k][j][i] (k: albedo power 0/1,
+#: j: (z/100) power 0..5, i: tau power 0..5), Appelbaum & Flood, Update 1990, Table IV.
+NET_FLUX_COEFFS = np.array([
+    [[1.0028, -0.228681, 0.019613, 0.000231, -0.00013, 0.000003],
+     [-0.450073, 1.335955, -1.131691, 0.402126, -0.063967, 0.003758],
+     [5.566705, -16.912405, 13.739701, -4.756079, 0.74374, -0.043159],
+     [-22.471579, 64.909973, -52.50947, 17.997548, -2.786548, 0.16034],
+     [36.334497, -101.800319, 79.895539, -26.762885, 4.074117, -0.231476],
+     [-20.42049, 53.207148, -39.949537, 12.977108, -1.931169, 0.107837]],
+    [[0.009814, 0.226139, -0.117733, 0.030579, -0.00409, 0.000218],
+     [-0.156701, 0.396821, -0.313648, 0.099227, -0.013508, 0.000651],
+     [1.361122, -3.758111, 3.007907, -0.987457, 0.141693, -0.00732],
+     [-4.365924, 12.53925, -10.394165, 3.486452, -0.513123, 0.027401],
+     [5.991693, -17.498138, 14.29137, -4.765323, 0.703675, -0.03796],
+     [-2.915099, 8.275686, -6.593125, 2.173999, -0.320308, 0.017335]],
+])
+#: Optical-depth range of the polynomial fit.
+TAU_MAX = 6.0
+
+
+def toa_flux(ls_deg) -> np.ndarray:
+    """Beam irradiance at the top of the atmosphere, normal to the sun [W m^-2]."""
+    e = ECCENTRICITY
+    ls = np.radians(np.asarray(ls_deg, dtype=float) - LS_PERIHELION_DEG)
+    return G_MEAN * (1.0 + e * np.cos(ls)) ** 2 / (1.0 - e * e) ** 2
+
+
+def declination_deg(ls_deg) -> np.ndarray:
+    """Solar declination [deg]."""
+    return np.degrees(np.arcsin(math.sin(math.radians(OBLIQUITY_DEG)) * np.sin(np.radians(np.asarray(ls_deg, float)))))
+
+
+def cos_zenith(lat_deg, ls_deg, solar_time_h) -> np.ndarray:
+    """cos z at latitude [deg], Ls [deg] and local solar time [Mars h] (negative: sun down)."""
+    phi = np.radians(np.asarray(lat_deg, float))
+    d = np.radians(declination_deg(ls_deg))
+    om = np.radians(15.0 * np.asarray(solar_time_h, float) - 180.0)
+    return np.sin(phi) * np.sin(d) + np.cos(phi) * np.cos(d) * np.cos(om)
+
+
+def net_flux(z_deg, tau, albedo) -> np.ndarray:
+    """Pollack's normalised net flux function f(z, tau, al) (polynomial of Table IV, >= 0)."""
+    z = np.asarray(z_deg, float) / 100.0
+    tau = np.clip(np.asarray(tau, float), 0.0, TAU_MAX)
+    al = np.asarray(albedo, float)
+    zj = np.stack([z**j for j in range(6)], axis=-1)      # (..., 6)
+    ti = np.stack([tau**i for i in range(6)], axis=-1)    # (..., 6)
+    p0 = np.einsum("...j,ji,...i->...", zj, NET_FLUX_COEFFS[0], ti)
+    p1 = np.einsum("...j,ji,...i->...", zj, NET_FLUX_COEFFS[1], ti)
+    return np.maximum((p0 + al * p1) * (1.0 - al), 0.0)
+
+
+def irradiance_components(cosz, ls_deg, tau, albedo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(G_h, G_b normal, G_dh) [W m^-2] for cos z (zero where the sun is down)."""
+    cosz = np.asarray(cosz, float)
+    up = cosz > 0
+    c = np.where(up, cosz, 1.0)
+    z = np.degrees(np.arccos(np.clip(c, -1, 1)))
+    gob = toa_flux(ls_deg)
+    al = np.asarray(albedo, float)
+    gh = np.where(up, gob * c * net_flux(z, tau, al) / (1.0 - al), 0.0)
+    gb = np.where(up, gob * np.exp(-np.clip(np.asarray(tau, float), 0, None) / c), 0.0)
+    gdh = np.maximum(gh - gb * np.where(up, c, 0.0), 0.0)
+    return gh, gb, gdh
+
+
+def global_horizontal(ls_deg, lat_deg, solar_time_h, tau, albedo) -> np.ndarray:
+    """G_h [W m^-2] at Ls, latitude, Mars solar time, tau, albedo."""
+    return irradiance_components(cos_zenith(lat_deg, ls_deg, solar_time_h), ls_deg, tau, albedo)[0]
+
+
+def beam_normal(ls_deg, cosz, tau) -> np.ndarray:
+    """G_b = G_ob exp(-tau / cos z) [W m^-2] (0 when the sun is down)."""
+    cosz = np.asarray(cosz, float)
+    return np.where(cosz > 0, toa_flux(ls_deg) * np.exp(-np.asarray(tau, float) / np.where(cosz > 0, cosz, 1.0)), 0.0)
+
+
+def cell_irradiance(gh, gb, gdh, albedo, orientation: str) -> np.ndarray:
+    """Irradiance per unit cell area for the orientation model [W m^-2] (module docstring)."""
+    if orientation == "horizontal":
+        return np.asarray(gh, float)
+    if orientation in ("sphere", "tumbling_flat"):
+        return 0.25 * np.asarray(gb) + 0.5 * np.asarray(gdh) + 0.5 * np.asarray(albedo) * np.asarray(gh)
+    raise ValueError(f"unknown orientation {orientation!r}")
+
+
+def daily_insolation_h(ls_deg: float, lat_deg: float, tau: float, albedo: float, n: int = 4801) -> float:
+    """Daily global insolation on a horizontal surface, H_h = integral of G_h over the sol in
+    Mars hours [Wh m^-2 per sol, Appelbaum & Flood convention]; multiply by 88775.244/86400
+    for real watt-hours."""
+    T = np.linspace(0.0, 24.0, n)
+    g = global_horizontal(ls_deg, lat_deg, T, tau, albedo)
+    return float(np.trapezoid(g, T) if hasattr(np, "trapezoid") else np.trapz(g, T))
+
+
+def _axis(x) -> tuple[float, float, int]:
+    x = np.asarray(x, float)
+    return float(x[0]), float(x[1] - x[0]) if x.size > 1 else 1.0, x.size
+
+
+def interpolate_climate(field: np.ndarray, climate, ls_deg, ut_h, lat_deg, lon_deg) -> np.ndarray:
+    """Multilinear interpolation of a (season, UT, lat, lon) climate field; Ls, UT and longitude
+    are cyclic (360 deg, 24 h, 360 deg), latitude is clamped at the grid ends."""
+    coords = []
+    for ax, val, period in ((climate.ls_deg, ls_deg, 360.0), (climate.ut_h, ut_h, 24.0),
+                            (climate.lat_deg, lat_deg, None), (climate.lon_deg, lon_deg, 360.0)):
+        x0, dx, nx = _axis(ax)
+        v = np.asarray(val, float)
+        if nx == 1:
+            coords.append((np.zeros(v.shape, np.int64), np.zeros(v.shape, np.int64), np.zeros(v.shape)))
+            continue
+        f = (v - x0) / dx
+        if period is None:
+            if dx < 0:
+                f = (v - x0) / dx
+            f = np.clip(f, 0.0, nx - 1.0)
+            i0 = np.minimum(np.floor(f).astype(np.int64), nx - 2)
+            coords.append((i0, i0 + 1, f - i0))
+        else:
+            cyc = abs(nx * dx - period) < 1e-6 * period
+            if cyc:
+                f = np.mod(f, nx)
+                i0 = np.floor(f).astype(np.int64) % nx
+                coords.append((i0, (i0 + 1) % nx, f - np.floor(f)))
+            else:
+                f = np.clip(np.mod(v - x0, period) / dx, 0.0, nx - 1.0)
+                i0 = np.minimum(np.floor(f).astype(np.int64), nx - 2)
+                coords.append((i0, i0 + 1, f - i0))
+    out = np.zeros(np.broadcast(*[c[2] for c in coords]).shape)
+    for corner in range(16):
+        w = 1.0
+        idx = []
+        for d in range(4):
+            lo, hi, fr = coords[d]
+            bit = (corner >> d) & 1
+            idx.append(hi if bit else lo)
+            w = w * (fr if bit else 1.0 - fr)
+        out += w * field[idx[0], idx[1], idx[2], idx[3]]
+    return out
+
+
+def _local_time_unwrapped_h(days: np.ndarray, lon_unwrapped: np.ndarray) -> np.ndarray:
+    """Local true solar time along a track as a continuous count of Mars hours."""
+    ut = 24.0 * np.asarray(marstime.mars_sol_date(days)) + np.asarray(marstime.equation_of_time_h(days))
+    return ut[None, :] + lon_unwrapped / 15.0
+
+
+def _groups_stats(key: np.ndarray, vals: dict[str, np.ndarray], nkeys: int) -> dict[str, np.ndarray]:
+    return {k: np.bincount(key, weights=v, minlength=nkeys) for k, v in vals.items()}
+
+
+def power_metrics(result, cfg: PowerConfig | None = None, climate=None, chunk: int = 128) -> dict:
+    """Power budget of every rover along its track (module docstring); rovers are processed in
+    chunks of ``chunk`` to bound memory (each rover's numbers depend on its own track only)."""
+    cfg = cfg if cfg is not None else result.params.metrics.power
+    t, lat, lon, alive = track_arrays(result)
+    n, m = lat.shape
+    if m < 2:
+        raise ValueError("power budget needs at least two track samples")
+    dt = float(t[1] - t[0])
+    t0 = float(result.provenance.get("start_j2000_tt_days", 0.0))
+    days = t0 + t / 86400.0
+    ls = np.asarray(marstime.mars_ls_deg(days))
+    ut = np.asarray(marstime.true_solar_time_prime_meridian_h(days))
+    use_climate = cfg.tau_source == "climate" and climate is not None
+    if use_climate:
+        tau_desc = f"climate: {getattr(climate, 'name', '')}"
+    else:
+        tau_desc = "fixed" if cfg.tau_source == "fixed" else "fixed (no climate given)"
+    prop = np.asarray(getattr(result, "propulsion_energy_j", np.zeros(n)), float).reshape(-1)
+    prop = prop if prop.size == n else np.zeros(n)
+    parts = []
+    for s0 in range(0, n, chunk):
+        sl = slice(s0, min(n, s0 + chunk))
+        d = _budget_chunk(lat[sl], lon[sl], alive[sl], prop[sl], t, days, ls, ut, cfg,
+                          climate if use_climate else None)
+        d["rs_rover"] += s0
+        d["b_rover"] += s0
+        parts.append(d)
+    cat = {k: np.concatenate([d[k] for d in parts]) for k in ("rs_gen", "rs_load", "rs_rover", "rs_sol",
+                                                              "battery", "b_rover")}
+    rs_gen, rs_load, rs_rover, rs_sol = cat["rs_gen"], cat["rs_load"], cat["rs_rover"], cat["rs_sol"]
+    rs_margin = rs_gen - rs_load
+    battery, b_rover = cat["battery"], cat["b_rover"]
+    tau_sum = sum(d["tau_sum"] for d in parts)
+    tau_cnt = sum(d["tau_cnt"] for d in parts)
+    peak_w = max(d["peak"] for d in parts)
+
+    neg = int(np.sum(rs_margin < 0))
+    nrs = int(rs_margin.size)
+    lo, hi = wilson_interval(neg, nrs)
+    per_rover_energy = np.bincount(rs_rover, weights=rs_gen, minlength=n)
+    per_rover_sols = np.bincount(rs_rover, minlength=n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        per_rover_mean = np.where(per_rover_sols > 0, per_rover_energy / per_rover_sols, np.nan)
+    per_rover_batt = np.full(n, np.nan)
+    if battery.size:
+        tmp = np.full(n, -np.inf)
+        np.maximum.at(tmp, b_rover, battery)
+        per_rover_batt = np.where(np.isfinite(tmp), tmp, np.nan)
+    per_rover_min_margin = np.full(n, np.nan)
+    if nrs:
+        tmp = np.full(n, np.inf)
+        np.minimum.at(tmp, rs_rover, rs_margin)
+        per_rover_min_margin = np.where(np.isfinite(tmp), tmp, np.nan)
+    # margin per sol index (for plots)
+    ns_used = int(rs_sol.max()) + 1 if nrs else 0
+    by_sol = {"sol": list(range(ns_used))}
+    if nrs:
+        cnt = np.bincount(rs_sol, minlength=ns_used)
+        mean = np.bincount(rs_sol, weights=rs_margin, minlength=ns_used) / np.maximum(cnt, 1)
+        mn = np.full(ns_used, np.inf)
+        mx = np.full(ns_used, -np.inf)
+        np.minimum.at(mn, rs_sol, rs_margin)
+        np.maximum.at(mx, rs_sol, rs_margin)
+        by_sol.update({"n": cnt.tolist(), "mean_margin_wh": np.where(cnt > 0, mean, np.nan).tolist(),
+                       "min_margin_wh": np.where(cnt > 0, mn, np.nan).tolist(),
+                       "max_margin_wh": np.where(cnt > 0, mx, np.nan).tolist()})
+    return {
+        "definition": "Appelbaum & Flood G_h with Pollack's net-flux polynomial; per rover and complete local sol "
+                      "(midnight to midnight LTST): energy generated, load energy and margin [Wh]; battery per "
+                      "night = maximum drawdown of the energy balance from local noon to noon [Wh]",
+        "orientation": cfg.orientation, "tau_source": tau_desc,
+        "tau_mean": tau_sum / tau_cnt if tau_cnt else float("nan"),
+        "peak_power_w": peak_w if tau_cnt else float("nan"),
+        "rover_sols": nrs,
+        "energy_generated_wh_per_sol": _summary(rs_gen),
+        "load_wh_per_sol": _summary(rs_load),
+        "margin_wh_per_sol": _summary(rs_margin),
+        "negative_margin_fraction": neg / nrs if nrs else float("nan"),
+        "negative_margin_ci95_low": lo, "negative_margin_ci95_high": hi, "negative_margin_count": neg,
+        # sol-averaged power margin [W] = margin per sol / sol length in hours
+        "margin_w": _summary(rs_margin / (SOL_S / 3600.0)),
+        "battery_needed_wh": _summary(per_rover_batt[np.isfinite(per_rover_batt)]),  # worst night per rover
+        "battery_needed_wh_per_night": {**_summary(battery),
+                                         "p95": float(np.quantile(battery, 0.95)) if battery.size else float("nan")},
+        "per_rover": {"mean_energy_wh_per_sol": per_rover_mean.tolist(),
+                      "min_margin_wh": per_rover_min_margin.tolist(),
+                      "battery_needed_wh": per_rover_batt.tolist(),
+                      "complete_sols": per_rover_sols.tolist()},
+        "by_sol": by_sol,
+    }
+
+
+def _budget_chunk(lat, lon, alive, prop_j, t, days, ls, ut, cfg: PowerConfig, climate) -> dict:
+    """Per rover-sol energies and per-night battery needs of a block of rovers (local indices)."""
+    n, m = lat.shape
+    dt = float(t[1] - t[0])
+    # after a rover's end of life hold its last position (masked out of every sum below)
+    latf = np.nan_to_num(_ffill(np.where(alive, lat, np.nan)))
+    lonf = np.nan_to_num(_ffill(np.where(alive, lon, np.nan)))
+    # unwrap longitude along each track (forward fill after death keeps it finite)
+    lon_unw = np.degrees(np.unwrap(np.radians(lonf), axis=1))
+    ltst = np.mod(ut[None, :] + lonf / 15.0, 24.0)
+    cosz = cos_zenith(latf, ls[None, :], ltst)
+    if climate is not None:
+        tau = interpolate_climate(climate.dust_opacity, climate, ls[None, :], ut[None, :], latf, lonf)
+    else:
+        tau = np.full((n, m), cfg.tau_fixed)
+    gh, gb, gdh = irradiance_components(cosz, ls[None, :], tau, cfg.albedo)
+    geff = cell_irradiance(gh, gb, gdh, cfg.albedo, cfg.orientation)
+    sols_since = t / SOL_S
+    dust = (1.0 - cfg.dust_degradation_per_sol) ** sols_since
+    p_w = cfg.cell_efficiency * cfg.loss_factor * cfg.panel_area_m2 * geff * dust[None, :]
+    p_w = np.where(alive, p_w, 0.0)
+    # self-propulsion energy (guidance) is charged as a constant extra load over the rover's life
+    life_s = np.maximum(alive.sum(axis=1) * dt, dt)
+    prop_w = np.nan_to_num(prop_j / life_s)
+    load = np.where(alive, np.where(cosz > 0, cfg.load_day_w, cfg.load_night_w) + prop_w[:, None], 0.0)
+    e_gen = p_w * dt / 3600.0  # Wh per sample
+    e_load = load * dt / 3600.0
+    net = e_gen - e_load
+
+    lt_unw = _local_time_unwrapped_h(days, lon_unw)
+    first = np.argmax(alive, axis=1)
+    base_sol = np.floor(lt_unw[np.arange(n), first] / 24.0)
+    sol = (np.floor(lt_unw / 24.0) - base_sol[:, None]).astype(np.int64)
+    night = (np.floor((lt_unw - 12.0) / 24.0) - base_sol[:, None]).astype(np.int64) + 1
+    full = int(math.floor(0.98 * SOL_S / dt))
+
+    # per rover-sol sums
+    nsol = int(sol.max()) + 2
+    key = (np.arange(n)[:, None] * nsol + np.clip(sol, 0, nsol - 1))[alive]
+    g = _groups_stats(key, {"gen": e_gen[alive], "load": e_load[alive], "cnt": np.ones(key.size)}, n * nsol)
+    complete = g["cnt"] >= full
+    rs_gen, rs_load = g["gen"][complete], g["load"][complete]
+    rs_margin = rs_gen - rs_load
+    rs_rover = np.nonzero(complete)[0] // nsol
+    rs_sol = np.nonzero(complete)[0] % nsol
+
+    # battery per night: max drawdown of the cumulative balance within each noon-to-noon window
+    nn = int(night.max()) + 2
+    nkey = np.clip(night, 0, nn - 1)
+    c = np.cumsum(np.where(alive, net, 0.0), axis=1)
+    span = np.abs(c).max(axis=1, keepdims=True) * 4 + 1.0  # per rover: results depend on its row only
+    shifted = c + nkey * span
+    # value of c just before each window starts (per element): c at the window start minus its net
+    start_mask = np.concatenate([np.ones((n, 1), bool), nkey[:, 1:] != nkey[:, :-1]], axis=1)
+    before = np.where(start_mask, c - net, np.nan)
+    before = _ffill(before)
+    runmax = np.maximum(np.maximum.accumulate(shifted, axis=1) - nkey * span, before)
+    drawdown = np.where(alive, runmax - c, 0.0)
+    bkey = (np.arange(n)[:, None] * nn + nkey)[alive]
+    bmax = np.zeros(n * nn)
+    np.maximum.at(bmax, bkey, drawdown[alive])
+    bcnt = np.bincount(bkey, minlength=n * nn)
+    bcomplete = bcnt >= full
+    battery = bmax[bcomplete]
+    b_rover = np.nonzero(bcomplete)[0] // nn
+
+    return {"rs_gen": rs_gen, "rs_load": rs_load, "rs_rover": rs_rover, "rs_sol": rs_sol,
+            "battery": battery, "b_rover": b_rover,
+            "tau_sum": float(np.sum(tau[alive])), "tau_cnt": int(alive.sum()),
+            "peak": float(p_w[alive].max()) if alive.any() else -math.inf}
+
+
+def _ffill(a: np.ndarray) -> np.ndarray:
+    """Forward-fill NaNs along axis 1 (leading NaNs stay NaN)."""
+    idx = np.where(np.isfinite(a), np.arange(a.shape[1])[None, :], 0)
+    np.maximum.accumulate(idx, axis=1, out=idx)
+    return np.take_along_axis(a, idx, axis=1)
