@@ -1,0 +1,79 @@
+# Viewpoint service stack:  docker compose -f docker/docker-compose.yml up --build --scale worker=4
+# Redis holds the broker queue and the run records: append-only file on a volume, noeviction
+# (evicted kombu keys break the broker), so queued and finished runs survive a restart.
+name: tumbleweed
+
+x-service-env: &service-env
+  TUMBLEWEED_REDIS_URL: redis://redis:6379/0
+  TUMBLEWEED_ARTIFACTS_DIR: /artifacts
+  TUMBLEWEED_API_KEY: ${TUMBLEWEED_API_KEY:-}
+  # same visibility timeout on every worker (the shortest wins); above the hard limit
+  TUMBLEWEED_SOFT_TIME_LIMIT_S: "1800"
+  TUMBLEWEED_HARD_TIME_LIMIT_S: "2100"
+  TUMBLEWEED_VISIBILITY_TIMEOUT_S: "2700"
+  TUMBLEWEED_WORKER_SOFT_SHUTDOWN_TIMEOUT_S: "20"
+
+services:
+  redis:
+    image: redis:7.4-alpine
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--maxmemory-policy", "noeviction"]
+    volumes:
+      - redis-data:/data
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
+      start_period: 5s
+    restart: unless-stopped
+
+  api:
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    image: tumbleweed-service:latest
+    command: ["uvicorn", "service.main:app", "--host", "0.0.0.0", "--port", "8000", "--proxy-headers"]
+    environment: *service-env
+    ports:
+      - "127.0.0.1:8000:8000"
+    volumes:
+      - artifacts:/artifacts
+    depends_on:
+      redis:
+        condition: service_healthy
+        restart: true
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=3)"]
+      interval: 10s
+      timeout: 5s
+      retries: 5
+      start_period: 20s
+    restart: unless-stopped
+
+  worker:
+    image: tumbleweed-service:latest
+    # no container_name and no ports: `--scale worker=N` starts N identical workers
+    command: ["celery", "-A", "service.worker", "worker", "-P", "prefork", "--loglevel", "INFO"]
+    environment: *service-env
+    volumes:
+      - artifacts:/artifacts
+    depends_on:
+      redis:
+        condition: service_healthy
+        restart: true
+      api:
+        condition: service_started
+    healthcheck:
+      test: ["CMD", "celery", "-A", "service.worker", "inspect", "ping", "--timeout", "5"]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
+    # SIGTERM = warm shutdown; longer than the soft-shutdown window (20 s) + margin, else every
+    # `docker compose down` acts like SIGKILL and chunks wait out the visibility timeout
+    stop_grace_period: 60s
+    restart: unless-stopped
+
+volumes:
+  redis-data:
+  artifacts:

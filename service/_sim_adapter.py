@@ -1,0 +1,164 @@
+"""Everything the service needs from sim_core, in one place (sim_core itself is not edited).
+
+Chunk results cross process boundaries in two parts: the per-rover arrays as JSON in Redis
+(floats round-trip exactly through ``repr``) and the (n, n_obs) float32 track arrays as a
+compressed ``.npz`` file per chunk in the shared artifacts directory, written atomically.
+Tracks are ~1.7 MB per 100 rovers x 80 sols; Redis memory stays small and bounded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+import sim_core
+from sim_core.constants import SOL_S
+from sim_core.params import Environment, SimulationParams, from_dict, to_dict
+
+__all__ = ["canonical", "data_version", "dedup_key", "plan_chunks", "expected_rover_sols", "chunk_payload",
+           "write_tracks", "read_tracks", "result_from_chunk", "partial_statistics", "PARTIAL_QUANTITIES"]
+
+_SCALARS = ("rover_steps", "wall_time_s", "completed", "provenance", "params")
+
+
+def _array_fields(res) -> tuple[list[str], list[str]]:
+    """Split SwarmResult's array fields: per-rover 1-D (-> JSON) and the rest (time axis, tracks -> .npz).
+
+    Derived from the dataclass so new per-rover outputs of sim_core travel without changes here."""
+    per_rover, bulk = [], []
+    for f in dataclasses.fields(res):
+        v = getattr(res, f.name)
+        if isinstance(v, np.ndarray):
+            (per_rover if v.ndim == 1 and f.name != "time_s" else bulk).append(f.name)
+    return per_rover, bulk
+PARTIAL_QUANTITIES = ("distance_km", "lifetime_sols", "mean_speed_elapsed_ms", "mean_speed_moving_ms", "max_speed_ms")
+
+
+def canonical(body: dict[str, Any]) -> tuple[SimulationParams, dict[str, Any]]:
+    """Validate with sim_core (raises ParameterError) and return the full, defaults-filled dict."""
+    params = from_dict(body)
+    return params, to_dict(params)
+
+
+@functools.lru_cache(maxsize=16)
+def _data_version(env_json: str) -> str:
+    from sim_core.environment.build import build_environment
+
+    env = from_dict({"environment": json.loads(env_json)}).environment
+    terrain, climate = build_environment(env)
+    return hashlib.sha256(f"{terrain.sha256}|{climate.checksum()}".encode()).hexdigest()
+
+
+def data_version(env: Environment | dict) -> str:
+    """Hash of the terrain file and the climate fields the run would use (cached per process)."""
+    d = env if isinstance(env, dict) else to_dict(SimulationParams(environment=env))["environment"]
+    return _data_version(json.dumps(d, sort_keys=True))
+
+
+def dedup_key(canonical_params: dict[str, Any], data_ver: str) -> str:
+    """Identical canonical parameters (seed included) + code version + data version -> same key."""
+    blob = json.dumps({"params": canonical_params, "sim_core": sim_core.__version__, "data": data_ver},
+                      sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def plan_chunks(n_rovers: int, chunk_rovers: int, max_chunks: int) -> list[tuple[int, int]]:
+    size = max(chunk_rovers, math.ceil(n_rovers / max_chunks))
+    return [(s, min(n_rovers, s + size)) for s in range(0, n_rovers, size)]
+
+
+def expected_rover_sols(p: SimulationParams) -> float:
+    """n_rovers x expected simulated sols per rover (capped by duration_sols) [rover-sol]."""
+    per = p.mission.lifetime.mean_sols
+    if p.mission.duration_sols is not None:
+        per = min(per, p.mission.duration_sols)
+    return float(p.mission.n_rovers * per)
+
+
+def chunk_payload(res) -> dict[str, Any]:
+    """JSON-able per-rover part of a chunk result (tracks go to :func:`write_tracks`)."""
+    per_rover, _ = _array_fields(res)
+    d: dict[str, Any] = {"arrays": {k: [str(getattr(res, k).dtype), getattr(res, k).tolist()] for k in per_rover}}
+    d.update(rover_steps=int(res.rover_steps), wall_time_s=float(res.wall_time_s), provenance=res.provenance,
+             n_obs=int(res.time_s.size))
+    return d
+
+
+def _atomic_write(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)  # a redelivered chunk writes identical bytes: replacing is harmless
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_tracks(path: Path, res) -> None:
+    _, bulk = _array_fields(res)
+    _atomic_write(path, lambda fh: np.savez_compressed(fh, **{k: getattr(res, k) for k in bulk}))
+
+
+def read_tracks(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def result_from_chunk(params: SimulationParams, payload: dict[str, Any], tracks: dict[str, np.ndarray]):
+    from sim_core.montecarlo import SwarmResult
+
+    arrays = {k: np.asarray(v, dtype=np.dtype(dt)) for k, (dt, v) in payload["arrays"].items()}
+    return SwarmResult(params=params, **arrays, **tracks, rover_steps=int(payload["rover_steps"]),
+                       wall_time_s=float(payload["wall_time_s"]), completed=True,
+                       provenance=dict(payload["provenance"]))
+
+
+def partial_statistics(payloads: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Mean, std and 95 % CI of the Table-10 quantities over the rovers of the finished chunks."""
+    if not payloads:
+        return {}
+    from sim_core.metrics.stats import per_rover_table
+
+    cat = SimpleNamespace(**{k: np.concatenate([np.asarray(p["arrays"][k][1], dtype=float) for p in payloads])
+                             for k in ("lifetime_s", "distance_m", "moving_time_s", "max_speed_ms")})
+    table = per_rover_table(cat)
+    out = {}
+    for q in PARTIAL_QUANTITIES:
+        x = np.asarray(table[q], dtype=float)
+        n = int(x.size)
+        mean = float(x.mean())
+        sd = float(x.std(ddof=1)) if n > 1 else None
+        half = 1.96 * sd / math.sqrt(n) if sd is not None else None
+        out[q] = {"mean": mean, "std": sd, "n": n,
+                  "ci95": [mean - half, mean + half] if half is not None else [None, None]}
+    return out
+
+
+def steps_to_sols(steps: int, dt_s: float) -> float:
+    return steps * dt_s / SOL_S
+
+
+def mission_metrics(result, climate=None) -> dict[str, Any]:
+    """Mission metrics of the metrics issue (``sim_core.metrics.mission_metrics``) on the merged run."""
+    import sim_core.metrics as m
+
+    fn = getattr(m, "mission_metrics", None)
+    if fn is None or not result.params.metrics.enabled:
+        return {}
+    return json.loads(json.dumps(fn(result, climate=climate), default=float))

@@ -1,0 +1,89 @@
+"""Service settings, read from ``TUMBLEWEED_*`` environment variables (or a ``.env`` file)."""
+
+from __future__ import annotations
+
+import re
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["Settings", "get_settings"]
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="TUMBLEWEED_", env_file=".env", env_ignore_empty=True, extra="ignore")
+
+    api_v1_str: str = "/v1"
+    redis_url: str = Field("redis://127.0.0.1:6379/0", description="run records, progress and cancel flags")
+    broker_url: str | None = Field(None, description="Celery broker; defaults to redis_url")
+    result_backend: str | None = Field(None, description="Celery result backend; defaults to redis_url")
+    key_prefix: str = Field("tw", description="prefix of the service's own Redis keys")
+    queue: str = Field("tumbleweed", description="Celery queue the chunk tasks go to")
+    artifacts_dir: Path = Field(Path("artifacts"), description="shared directory (docker volume) for chunk tracks and products")
+
+    api_key: str | None = Field(None, description="when set, every endpoint except health needs X-API-Key")
+    api_keys: str | None = Field(None, description="named team keys 'alice:key1,bob:key2': the name becomes the run "
+                                                   "owner; when set, every endpoint except health needs X-API-Key")
+    max_body_bytes: int = Field(1 << 20, ge=1, description="request body cap [bytes]")
+    max_rover_sols: float = Field(2.0e6, gt=0, description="cap on n_rovers x simulated sols per run [rover-sol]")
+    max_active_runs_per_key: int = Field(20, ge=1, description="cap on queued + running runs per API key")
+    chunk_rovers: int = Field(25, ge=1, description="rovers per chunk task")
+    max_chunks: int = Field(1000, ge=1, description="upper bound on chunks per run (chunks grow to respect it)")
+    batch_rovers: int = Field(2, ge=1, description="rovers per kernel batch: progress and cancel checks happen between batches")
+    chunk_max_attempts: int = Field(3, ge=1, description="deliveries of one chunk before the run fails (poison-message cap)")
+    terrain_files: list[str] = Field(default_factory=list, description="terrain files clients may name in environment.terrain")
+    mcd_dirs: list[str] = Field(default_factory=list, description="MCD directories clients may name in environment.mcd_dir")
+
+    soft_time_limit_s: int = Field(1800, ge=1, description="chunk soft time limit [s]")
+    hard_time_limit_s: int = Field(2100, ge=1, description="chunk hard time limit [s]")
+    visibility_timeout_s: int | None = Field(None, description="Redis visibility timeout [s]; default hard limit + 600")
+    worker_soft_shutdown_timeout_s: float = Field(10.0, ge=0, description="warm-shutdown requeue window [s]")
+    run_ttl_s: int = Field(30 * 86400, ge=60, description="how long run records are kept [s] (AIP-151: ~30 days)")
+    idempotency_ttl_s: int = Field(86400, ge=1, description="how long an Idempotency-Key is remembered [s]")
+    retry_after_s: int = Field(2, ge=1, description="Retry-After hint on 202 responses [s]")
+    aggregate_stale_s: float = Field(60.0, gt=0, description="watchdog: re-trigger aggregation after this long [s]")
+    warm_environment: bool = Field(True, description="build the default environment at worker/API start-up")
+
+    @model_validator(mode="after")
+    def _limits(self):
+        if self.soft_time_limit_s >= self.hard_time_limit_s:
+            raise ValueError("soft_time_limit_s must be below hard_time_limit_s")
+        if self.visibility_timeout_s is None:
+            self.visibility_timeout_s = self.hard_time_limit_s + 600
+        self.named_keys  # noqa: B018 - reject a malformed api_keys at start-up
+        if self.visibility_timeout_s <= self.hard_time_limit_s:
+            # a longer task would get a second concurrent copy (celery#5935)
+            raise ValueError("visibility_timeout_s must exceed hard_time_limit_s")
+        return self
+
+    @property
+    def named_keys(self) -> dict[str, str]:
+        """``api_keys`` parsed: key -> owner name."""
+        out: dict[str, str] = {}
+        for item in (self.api_keys or "").split(","):
+            if not item.strip():
+                continue
+            name, sep, key = item.strip().partition(":")
+            if not sep or not key or not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", name) or name == "anonymous" \
+                    or name.startswith("key-"):
+                raise ValueError("api_keys must be 'name:key,...' with names of [A-Za-z0-9_.-] (not 'anonymous' "
+                                 "nor starting with 'key-')")
+            if key in out:
+                raise ValueError("api_keys lists the same key twice")
+            out[key] = name
+        return out
+
+    @property
+    def broker(self) -> str:
+        return self.broker_url or self.redis_url
+
+    @property
+    def backend(self) -> str:
+        return self.result_backend or self.redis_url
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

@@ -1,0 +1,71 @@
+"""The ASGI app: ``uvicorn service.main:app`` (settings from ``TUMBLEWEED_*``)."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.routing import APIRoute
+
+from .api.deps import RunQueue
+from .api.main import api_router
+from .api.problems import BodySizeLimit, install_problem_handlers
+from .api.routes import health
+from .core.config import Settings, get_settings
+from .store import RunStore
+
+__all__ = ["create_app", "app"]
+
+log = logging.getLogger(__name__)
+
+
+def _unique_id(route: APIRoute) -> str:
+    return f"{route.tags[0]}-{route.name}"  # stable operationIds -> stable clients and OpenAPI diffs
+
+
+def _warm_data_version() -> None:
+    """Build the default environment in the background so the first POST does not wait ~1 s."""
+    from sim_core.params import Environment
+
+    from . import _sim_adapter as sa
+
+    try:
+        sa.data_version(Environment())
+    except Exception:  # noqa: BLE001
+        log.exception("could not warm the default environment")
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        if settings.warm_environment:
+            threading.Thread(target=_warm_data_version, daemon=True).start()
+        yield
+        app.state.store.r.close()
+
+    app = FastAPI(
+        title="Tumbleweed viewpoint service",
+        version="1.0.0",
+        summary="Monte Carlo runs of wind-driven Tumbleweed rover swarms on Mars",
+        description="Submit runs (POST /v1/runs), poll them (GET /v1/runs/{id}), fetch statistics and products. "
+                    "Errors are RFC 9457 application/problem+json.",
+        generate_unique_id_function=_unique_id,
+        lifespan=lifespan,
+    )
+    from .worker import make_celery
+
+    app.state.settings = settings
+    app.state.store = RunStore(settings.redis_url, settings.key_prefix, settings.run_ttl_s)
+    app.state.queue = RunQueue(make_celery(settings), settings.queue)
+    install_problem_handlers(app)
+    app.include_router(health.router)
+    app.include_router(api_router, prefix=settings.api_v1_str)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    return app
+
+
+app = create_app()

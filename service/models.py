@@ -1,0 +1,153 @@
+"""Request and response models.
+
+The request model is *generated* from the sim_core parameter dataclasses and their field
+metadata (bounds, unit, doc): there is one parameter schema, in ``sim_core.params``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, create_model
+
+from sim_core.params import SimulationParams
+
+__all__ = ["RunRequest", "Problem", "FieldError", "RunStatus", "RunList", "RunResult", "STATUSES", "TERMINAL"]
+
+STATUSES = ("queued", "running", "succeeded", "failed", "canceled")
+TERMINAL = frozenset({"succeeded", "failed", "canceled"})
+
+# strict: "20" is not a mass; JSON ints are still accepted for floats. Inf/NaN are rejected.
+_MODEL_CONFIG = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
+def _leaf_annotation(hint: Any, md: dict) -> Any:
+    if md.get("choices"):
+        return Literal[tuple(md["choices"])]  # type: ignore[misc]
+    if typing.get_origin(hint) is tuple:  # tuple[tuple[float, ...k], ...] -> JSON arrays of k numbers
+        inner = typing.get_args(hint)[0]
+        args = typing.get_args(inner)
+        if typing.get_origin(inner) is tuple and args and Ellipsis not in args:
+            return list[Annotated[list[args[0]], Field(min_length=len(args), max_length=len(args))]]
+        return list[inner]
+    return hint
+
+
+def _model_for(cls: type, name: str) -> type[BaseModel]:
+    hints = typing.get_type_hints(cls)
+    fields: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        md = dict(f.metadata)
+        if f.default_factory is not dataclasses.MISSING and dataclasses.is_dataclass(f.default_factory):
+            sub = _model_for(f.default_factory, f"{name}{f.name.title().replace('_', '')}")
+            fields[f.name] = (sub, Field(default_factory=sub, description=(f.default_factory.__doc__ or "").strip().split("\n")[0]))
+            continue
+        default = f.default
+        if isinstance(default, tuple):
+            default = [list(p) for p in default]
+        unit = md.get("unit") or "-"
+        desc = f"{md.get('doc', '')} [{unit}]".strip()
+        bounds = {k: md[k] for k in ("gt", "ge", "lt", "le") if md.get(k) is not None}
+        ann = _leaf_annotation(hints[f.name], md)
+        if typing.get_origin(ann) is list:  # value bounds of list items are checked by sim_core
+            fields[f.name] = (ann, Field(default=default, description=desc, max_length=10_000))
+        elif ann in (str, str | None):  # bound every input, strings included
+            fields[f.name] = (ann, Field(default=default, description=desc, max_length=4096))
+        else:
+            fields[f.name] = (ann, Field(default=default, description=desc, **bounds))
+    model = create_model(name, __config__=_MODEL_CONFIG, __doc__=(cls.__doc__ or "").strip(), **fields)
+    return model
+
+
+#: POST /v1/runs body: the nested parameter dict of ``sim_core.params.to_dict``; omitted fields
+#: take the paper's Table 9 defaults.
+RunRequest: type[BaseModel] = _model_for(SimulationParams, "RunParameters")
+
+
+class FieldError(BaseModel):
+    field: str = Field(description="dotted parameter name, e.g. rover.mass_kg")
+    message: str
+    type: str | None = None
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details (served as application/problem+json)."""
+
+    model_config = ConfigDict(extra="allow")
+    type: str = "about:blank"
+    title: str
+    status: int
+    detail: str | None = None
+    instance: str | None = None
+    errors: list[FieldError] | None = None
+
+
+class Progress(BaseModel):
+    fraction: float = Field(ge=0, le=1, description="share of rover-steps done [-]")
+    chunks_done: int
+    chunks_total: int
+    rovers_done: int
+    rovers_total: int
+    rover_sols_done: float = Field(description="simulated rover lifetime so far [rover-sol]")
+    rover_sols_total: float = Field(description="rover lifetime the run simulates in total, expected [rover-sol]")
+
+
+class Interval(BaseModel):
+    mean: float | None
+    std: float | None
+    n: int
+    ci95: list[float | None] = Field(description="95 % normal confidence interval of the mean")
+
+
+class RunStatus(BaseModel):
+    id: str
+    status: Literal["queued", "running", "succeeded", "failed", "canceled"]
+    target_status: Literal["succeeded", "canceled"] = Field(description="where the run is heading (canceled after DELETE)")
+    cancel_requested: bool
+    deduplicated: bool = Field(False, description="POST only: an identical earlier run was returned")
+    progress: Progress
+    eta_seconds: float | None = Field(None, description="estimated time to completion [s]; null until measurable")
+    partial: dict[str, Interval] = Field(default_factory=dict, description="statistics from the chunks finished so far (units as in the result)")
+    created_at: datetime
+    started_at: datetime | None = None
+    finished_at: datetime | None = None
+    last_updated_at: datetime
+    error: Problem | None = None
+    links: dict[str, str] = Field(default_factory=dict)
+
+
+class RunList(BaseModel):
+    items: list[RunStatus]
+    total: int
+    offset: int
+    limit: int
+    next: str | None = Field(None, description="URL of the next page; null on the last")
+
+
+class RunResult(BaseModel):
+    id: str
+    statistics: dict[str, Any] = Field(description="sim_core.metrics.swarm_statistics: Table-10 quantities with avg/max/min/std/ci95 (units in 'definitions')")
+    metrics: dict[str, Any] = Field(default_factory=dict, description="mission metrics (later issues)")
+    parameters: dict[str, Any]
+    provenance: dict[str, Any]
+    artifacts: dict[str, str] = Field(description="product URLs: trajectories (netCDF), map (PNG)")
+    wall_time_s: float = Field(description="sum of chunk kernel times [s]")
+    created_at: datetime
+    finished_at: datetime | None = None
+
+
+class Environment(BaseModel):
+    id: str
+    kind: Literal["mars", "uniform"]
+    terrain: str | None = None
+    climate: str | None = None
+    mcd_dir: str | None = None
+    description: str
+    parameters: dict[str, Any] = Field(description="the environment section to send in POST /v1/runs")
+
+
+class EnvironmentList(BaseModel):
+    items: list[Environment]

@@ -1,0 +1,160 @@
+"""Celery tasks: ``run_chunk`` (rovers ``start <= i < stop`` of one run) and ``aggregate``.
+
+No chord: the chunk that completes the set enqueues ``aggregate``, which is re-runnable (a lock
+plus a terminal-status check make it run once) and is re-triggered by the API's watchdog if
+all chunks are done but the run never finished (a lost message, a killed worker).
+Tasks take only the run id and a chunk index: parameters come from the run record.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from celery.exceptions import SoftTimeLimitExceeded
+
+from .core.config import get_settings
+from .models import TERMINAL
+from .store import RunStore
+from .worker import celery_app
+
+log = logging.getLogger(__name__)
+
+_store: RunStore | None = None
+
+
+def store() -> RunStore:
+    global _store
+    if _store is None:
+        s = get_settings()
+        _store = RunStore(s.redis_url, s.key_prefix, s.run_ttl_s)
+    return _store
+
+
+def run_dir(run_id: str) -> Path:
+    return Path(get_settings().artifacts_dir) / "runs" / run_id
+
+
+def problem(title: str, detail: str, status: int = 500, kind: str = "run-failed") -> dict:
+    return {"type": f"https://tumbleweed.example/problems/{kind}", "title": title, "status": status, "detail": detail}
+
+
+class _Canceled(Exception):
+    pass
+
+
+@celery_app.task(name="tumbleweed.run_chunk", bind=True, acks_late=True, reject_on_worker_lost=True)
+def run_chunk(self, run_id: str, index: int) -> str:
+    from sim_core.montecarlo import simulate_chunk
+    from sim_core.params import from_dict
+
+    from . import _sim_adapter as sa
+
+    st, settings = store(), get_settings()
+    rec = st.get(run_id)
+    if rec is None:
+        return "unknown run"
+    if rec["status"] in TERMINAL:
+        return rec["status"]
+    n_chunks = len(rec["chunks"])
+    if index in st.done_indices(run_id):
+        _maybe_aggregate(run_id, n_chunks)  # redelivered after the result was stored
+        return "done already"
+    attempts = st.chunk_attempt(run_id, index)
+    if attempts > settings.chunk_max_attempts:
+        st.transition(run_id, "failed", error=problem(
+            "Chunk failed repeatedly", f"chunk {index} was delivered {attempts} times without finishing "
+            "(worker killed or out of memory?)", kind="chunk-redelivery"))
+        return "poison"
+    if st.cancel_requested(run_id):
+        st.transition(run_id, "canceled")
+        return "canceled"
+    st.transition(run_id, "running")
+    start, stop = rec["chunks"][index]
+    params = from_dict(rec["params"])
+    dt = params.numerics.dt_s
+
+    def progress(p) -> None:
+        st.set_progress(run_id, index, p.rovers_done, p.steps_done, p.steps_total, sa.steps_to_sols(p.steps_done, dt))
+        if st.cancel_requested(run_id):
+            raise StopIteration  # kernel stops after this batch
+
+    try:
+        if st.cancel_requested(run_id):
+            raise _Canceled
+        res = simulate_chunk(params, start, stop, callback=progress,
+                             batch_rovers=max(1, get_settings().batch_rovers))
+        if not res.completed:
+            raise _Canceled
+        sa.write_tracks(run_dir(run_id) / "chunks" / f"{index:05d}.npz", res)
+        payload = sa.chunk_payload(res)
+        payload["worker"] = self.request.hostname  # who computed it (diagnostics; tests check sharing)
+        payload["attempt"] = attempts
+        st.put_chunk(run_id, index, payload)
+        st.touch(run_id)
+    except _Canceled:
+        st.transition(run_id, "canceled")
+        return "canceled"
+    except SoftTimeLimitExceeded:
+        st.transition(run_id, "failed", error=problem(
+            "Chunk time limit exceeded", f"chunk {index} ran over {settings.soft_time_limit_s} s", kind="time-limit"))
+        return "time limit"
+    except Exception as exc:  # noqa: BLE001 - any kernel error fails the run with its message
+        log.exception("chunk %s/%d failed", run_id, index)
+        st.transition(run_id, "failed", error=problem("Simulation failed", f"chunk {index}: {type(exc).__name__}: {exc}"))
+        return "failed"
+    _maybe_aggregate(run_id, n_chunks)
+    return "ok"
+
+
+def _maybe_aggregate(run_id: str, n_chunks: int) -> None:
+    st = store()
+    if st.chunks_done(run_id) >= n_chunks:
+        st.reset_aggregate_request(run_id)
+        aggregate.apply_async((run_id,), queue=get_settings().queue)
+
+
+@celery_app.task(name="tumbleweed.aggregate", bind=True, acks_late=True, reject_on_worker_lost=True)
+def aggregate(self, run_id: str) -> str:
+    from sim_core.environment.build import build_environment
+    from sim_core.metrics import swarm_statistics
+    from sim_core.montecarlo import merge_results
+    from sim_core.params import from_dict
+    from sim_core.products import PRODUCT_FILES, save_products
+
+    from . import _sim_adapter as sa
+
+    st, settings = store(), get_settings()
+    rec = st.get(run_id)
+    if rec is None or rec["status"] in TERMINAL:
+        return "nothing to do"
+    n_chunks = len(rec["chunks"])
+    payloads = st.chunk_results(run_id)
+    if len(payloads) < n_chunks:
+        return "chunks missing"
+    if not st.try_lock_aggregate(run_id, settings.hard_time_limit_s):
+        return "locked"
+    try:
+        if st.cancel_requested(run_id):
+            st.transition(run_id, "canceled")
+            return "canceled"
+        params = from_dict(rec["params"])
+        d = run_dir(run_id)
+        parts = [sa.result_from_chunk(params, payloads[i], sa.read_tracks(d / "chunks" / f"{i:05d}.npz"))
+                 for i in range(n_chunks)]
+        merged = merge_results(parts)
+        terrain, climate = build_environment(params.environment)
+        save_products(merged, d, terrain=terrain)
+        result = {"statistics": swarm_statistics(merged), "metrics": sa.mission_metrics(merged, climate),
+                  "provenance": merged.provenance, "wall_time_s": merged.wall_time_s,
+                  "rover_steps": merged.rover_steps,
+                  "artifacts": {"trajectories": PRODUCT_FILES["trajectories"], "map": PRODUCT_FILES["map"]}}
+        st.r.hincrby(st.run_key(run_id), "aggregations", 1)
+        st.transition(run_id, "succeeded", result=result)
+        return "succeeded"
+    except Exception as exc:  # noqa: BLE001
+        log.exception("aggregation of %s failed", run_id)
+        st.transition(run_id, "failed", error=problem("Aggregation failed", f"{type(exc).__name__}: {exc}"))
+        return "failed"
+    finally:
+        st.unlock_aggregate(run_id)

@@ -1,0 +1,66 @@
+"""The Celery app: ``celery -A service.worker worker -P prefork -c N``.
+
+Reliability settings (see shared/docs/service_conventions.md §1): chunk tasks are idempotent
+(each rover's random stream comes from the run seed and its index), so they are acked late and
+requeued when a pool process dies; one task reserved per process; visibility timeout above the
+hard time limit on every transport option so a long chunk never gets a second concurrent copy.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+from celery import Celery, signals
+
+from .core.config import Settings, get_settings
+
+__all__ = ["make_celery", "celery_app", "app"]
+
+log = logging.getLogger(__name__)
+
+
+def make_celery(settings: Settings) -> Celery:
+    capp = Celery("tumbleweed", broker=settings.broker, backend=settings.backend, include=["service.tasks"])
+    vt = settings.visibility_timeout_s
+    capp.conf.update(
+        task_serializer="json", result_serializer="json", accept_content=["json"], result_accept_content=["json"],
+        task_acks_late=True, task_reject_on_worker_lost=True,
+        worker_prefetch_multiplier=1, task_track_started=True,
+        task_ignore_result=True,  # run state lives in service.store, not in Celery results
+        task_soft_time_limit=settings.soft_time_limit_s, task_time_limit=settings.hard_time_limit_s,
+        broker_transport_options={"visibility_timeout": vt},
+        result_backend_transport_options={"visibility_timeout": vt},
+        visibility_timeout=vt,
+        worker_cancel_long_running_tasks_on_connection_loss=True,
+        broker_connection_retry_on_startup=True,
+        worker_soft_shutdown_timeout=settings.worker_soft_shutdown_timeout_s,
+        worker_enable_soft_shutdown_on_idle=True,
+        result_expires=7 * 24 * 3600,
+        worker_max_memory_per_child=2_000_000,  # KiB: replace a child that grew past ~2 GB
+        worker_proc_alive_timeout=120,  # child start-up warms the environment and the kernel
+        task_default_queue=settings.queue,
+        worker_hijack_root_logger=False,
+    )
+    capp.conf.tumbleweed_settings = settings
+    return capp
+
+
+celery_app = make_celery(get_settings())
+app = celery_app
+
+
+@signals.worker_process_init.connect
+def _warm(**_kw) -> None:
+    """Build the default environment and load the compiled kernel once per pool process."""
+    import numba
+
+    numba.set_num_threads(int(os.environ.get("TUMBLEWEED_NUMBA_THREADS", "1")))
+    settings = get_settings()
+    if not settings.warm_environment:
+        return
+    from sim_core.montecarlo import simulate_chunk
+    from sim_core.params import from_dict
+
+    simulate_chunk(from_dict({"mission": {"n_rovers": 1, "duration_sols": 0.01}}), 0, 1)
+    log.info("worker process %d warm", os.getpid())

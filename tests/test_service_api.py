@@ -1,0 +1,173 @@
+"""The REST API on real Redis without workers: validation, problem details, auth, caps, idempotency, dedup."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import redis
+
+from conftest import make_client
+
+SMALL = {"mission": {"n_rovers": 3, "duration_sols": 0.5}, "seed": 11}
+
+
+def _queued(api_settings) -> tuple[int, int]:
+    r = redis.Redis.from_url(api_settings["redis_url"])
+    return r.llen(api_settings["queue"]), r.zcard(f"{api_settings['key_prefix']}:runs")
+
+
+def _is_problem(resp, status: int) -> dict:
+    assert resp.status_code == status, resp.text
+    assert resp.headers["content-type"].startswith("application/problem+json")
+    body = resp.json()
+    assert body["status"] == status and body["title"] and "detail" in body
+    return body
+
+
+@pytest.mark.parametrize("body,field", [
+    ({"rover": {"mass_kg": -1}}, "rover.mass_kg"),
+    ({"rover": {"mass_kg": "20"}}, "rover.mass_kg"),
+    ({"rover": {"mass_kg": 1e9}}, "rover.mass_kg"),
+    ({"rover": {"colour": "red"}}, "rover.colour"),
+    ({"mission": {"n_rovers": 2.5}}, "mission.n_rovers"),
+    ({"mission": {"lifetime": {"model": "gamma"}}}, "mission.lifetime.model"),
+    ({"mission": {"spawn": {"model": "points"}}}, "mission.spawn.points"),  # sim_core's cross-field rule
+    ({"mission": {"spawn": {"model": "points", "points": [[95, 0]]}}}, "mission.spawn.points[0].lat_deg"),
+    ({"numerics": {"dt_s": 0}}, "numerics.dt_s"),
+    ({"environment": {"terrain": "/etc/passwd"}}, "environment.terrain"),  # only offered terrains
+    ({"mission": {"n_rovers": 100000, "duration_sols": 80}}, "mission.n_rovers"),  # rover-sol cap
+    ([1, 2], "body"),
+])
+def test_bad_input_is_422_naming_the_field_and_queues_nothing(api, api_settings, body, field):
+    before = _queued(api_settings)
+    p = _is_problem(api.post("/v1/runs", json=body), 422)
+    assert field in [e["field"] for e in p["errors"]], p
+    assert _queued(api_settings) == before
+
+
+def test_malformed_json_is_400_problem(api, api_settings):
+    before = _queued(api_settings)
+    _is_problem(api.post("/v1/runs", content=b'{"rover": {', headers={"content-type": "application/json"}), 400)
+    _is_problem(api.post("/v1/runs", content=b"\xff\xfe", headers={"content-type": "application/json"}), 400)
+    assert _queued(api_settings) == before
+
+
+def test_submit_202_location_and_status_contract(api, api_settings):
+    r = api.post("/v1/runs", json={"mission": {"n_rovers": 9, "duration_sols": 0.5}, "seed": 1})
+    assert r.status_code == 202 and r.headers["retry-after"].isdigit()
+    body = r.json()
+    assert r.headers["location"] == f"/v1/runs/{body['id']}"
+    assert body["status"] == "queued" and body["error"] is None and body["progress"]["fraction"] == 0.0
+    assert body["progress"]["chunks_total"] == 3 and body["progress"]["rovers_total"] == 9
+    s = api.get(r.headers["location"]).json()
+    assert s["id"] == body["id"] and s["status"] == "queued" and s["target_status"] == "succeeded"
+    assert redis.Redis.from_url(api_settings["redis_url"]).llen(api_settings["queue"]) >= 3  # one task per chunk
+    _is_problem(api.get(f"/v1/runs/{body['id']}/result"), 409)
+    _is_problem(api.get(f"/v1/runs/{body['id']}/artifacts/map"), 409)
+    _is_problem(api.get("/v1/runs/" + "0" * 32), 404)
+
+
+def test_dedup_returns_the_existing_run(api):
+    a = api.post("/v1/runs", json={"mission": {"n_rovers": 2, "duration_sols": 0.25}, "seed": 5}).json()
+    # the same canonical parameters spelled out differently (explicit defaults) -> the same run
+    b = api.post("/v1/runs", json={"mission": {"n_rovers": 2, "duration_sols": 0.25, "lifetime": {"model": "fixed"}},
+                                   "rover": {"mass_kg": 20}, "seed": 5})
+    assert b.status_code == 202 and b.json()["id"] == a["id"] and b.json()["deduplicated"] is True
+    c = api.post("/v1/runs", json={"mission": {"n_rovers": 2, "duration_sols": 0.25}, "seed": 6}).json()
+    assert c["id"] != a["id"] and c["deduplicated"] is False
+    # a canceled run is not reused
+    assert api.delete(f"/v1/runs/{a['id']}").json()["status"] == "canceled"
+    d = api.post("/v1/runs", json={"mission": {"n_rovers": 2, "duration_sols": 0.25}, "seed": 5}).json()
+    assert d["id"] != a["id"] and not d["deduplicated"]
+
+
+def test_idempotency_key(api, api_settings):
+    body = {"mission": {"n_rovers": 2, "duration_sols": 0.3}, "seed": 77}
+    a = api.post("/v1/runs", json=body, headers={"Idempotency-Key": "k-1"})
+    n = _queued(api_settings)
+    b = api.post("/v1/runs", json=body, headers={"Idempotency-Key": "k-1"})
+    assert a.status_code == b.status_code == 202 and a.json()["id"] == b.json()["id"]
+    assert b.headers["location"] == a.headers["location"] and _queued(api_settings) == n
+    _is_problem(api.post("/v1/runs", json={**body, "seed": 78}, headers={"Idempotency-Key": "k-1"}), 422)
+
+
+def test_cancel_queued_run_keeps_record(api):
+    run = api.post("/v1/runs", json={"mission": {"n_rovers": 2, "duration_sols": 0.2}, "seed": 901}).json()
+    r = api.delete(f"/v1/runs/{run['id']}")
+    assert r.status_code == 202 and r.json()["status"] == "canceled" and r.json()["target_status"] == "canceled"
+    again = api.delete(f"/v1/runs/{run['id']}")
+    assert again.status_code == 200 and again.json()["status"] == "canceled"
+    assert api.get(f"/v1/runs/{run['id']}").json()["cancel_requested"] is True  # cancel, not forget
+    _is_problem(api.delete("/v1/runs/" + "f" * 32), 404)
+
+
+def test_list_paging(api):
+    ids = [api.post("/v1/runs", json={"mission": {"n_rovers": 1, "duration_sols": 0.1}, "seed": 1000 + i}).json()["id"]
+           for i in range(5)]
+    page = api.get("/v1/runs", params={"limit": 2}).json()
+    assert page["limit"] == 2 and len(page["items"]) == 2 and page["total"] >= 5 and page["next"]
+    assert [i["id"] for i in page["items"]] == ids[::-1][:2]  # newest first
+    page2 = api.get(page["next"]).json()
+    assert [i["id"] for i in page2["items"]] == ids[::-1][2:4]
+    _is_problem(api.get("/v1/runs", params={"limit": 0}), 422)
+
+
+def test_environments(api):
+    items = api.get("/v1/environments").json()["items"]
+    ids = {i["id"] for i in items}
+    assert {"mars:builtin:reference", "mars:builtin:reference-dust-storm", "uniform"} <= ids
+
+
+def test_api_key(api_settings):
+    with make_client(api_settings, api_key="s3cret") as c:
+        assert c.get("/healthz").status_code == 200  # health needs no key
+        p = _is_problem(c.get("/v1/runs"), 401)
+        assert p["type"].endswith("unauthorized")
+        assert "WWW-Authenticate" in c.get("/v1/runs").headers
+        _is_problem(c.get("/v1/runs", headers={"X-API-Key": "wrong"}), 401)
+        _is_problem(c.post("/v1/runs", json=SMALL, headers={"X-API-Key": "s3cret-but-longer"}), 401)
+        assert c.get("/v1/runs", headers={"X-API-Key": "s3cret"}).status_code == 200
+        assert c.get("/v1/environments", headers={"X-API-Key": "s3cret"}).status_code == 200
+
+
+def test_body_size_cap_content_length_and_chunked(api_settings):
+    with make_client(api_settings, max_body_bytes=2000) as c:
+        before = _queued(api_settings)
+        huge = json.dumps({"mission": {"spawn": {"model": "points", "points": [[1.0, 2.0]] * 500}}}).encode()
+        _is_problem(c.post("/v1/runs", content=huge, headers={"content-type": "application/json"}), 413)
+
+        def chunks():  # no Content-Length: Transfer-Encoding chunked
+            for i in range(0, len(huge), 256):
+                yield huge[i:i + 256]
+
+        _is_problem(c.post("/v1/runs", content=chunks(), headers={"content-type": "application/json"}), 413)
+        assert _queued(api_settings) == before
+        assert c.post("/v1/runs", json={"mission": {"n_rovers": 1, "duration_sols": 0.1}, "seed": 4242}).status_code == 202
+
+
+def test_active_runs_cap_per_key(api_settings):
+    import uuid
+
+    s = {**api_settings, "key_prefix": api_settings["key_prefix"] + "-cap"}
+    with make_client(s, max_active_runs_per_key=2) as c:
+        for i in range(2):
+            assert c.post("/v1/runs", json={"mission": {"n_rovers": 1, "duration_sols": 0.1},
+                                            "seed": int(uuid.uuid4().int % 10**9)}).status_code == 202
+        r = c.post("/v1/runs", json={"mission": {"n_rovers": 1, "duration_sols": 0.1}, "seed": 3})
+        _is_problem(r, 429)
+        assert int(r.headers["retry-after"]) > 0
+
+
+def test_unknown_route_and_method_are_problems(api):
+    _is_problem(api.get("/v1/nothing"), 404)
+    _is_problem(api.put("/v1/runs"), 405)
+
+
+def test_readyz_503_when_redis_is_down(api_settings):
+    from conftest import free_port
+
+    with make_client(api_settings, redis_url=f"redis://127.0.0.1:{free_port()}/0") as c:
+        assert c.get("/healthz").status_code == 200
+        p = _is_problem(c.get("/readyz"), 503)
+        assert "redis" in p["detail"]

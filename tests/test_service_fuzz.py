@@ -1,0 +1,83 @@
+"""Schemathesis against the in-process app: generated requests, zero 5xx, responses match the schema.
+
+The work queue is a recorder (no Celery messages) so fuzzed runs stay queued; the run records
+still go to the real Redis under this session's own prefix.
+"""
+
+from __future__ import annotations
+
+import uuid
+
+import pytest
+import schemathesis
+from hypothesis import HealthCheck, settings
+from schemathesis.checks import positive_data_acceptance
+
+from service.api.deps import RunQueue
+from service.core.config import Settings
+from service.main import create_app
+from conftest import REDIS_DB_URL, _cleanup
+
+
+class RecordingQueue(RunQueue):
+    def __init__(self):
+        self.sent: list[tuple] = []
+
+    def enqueue_chunks(self, run_id, n_chunks):
+        self.sent.append((run_id, n_chunks))
+
+    def enqueue_aggregate(self, run_id):
+        self.sent.append((run_id, "aggregate"))
+
+    def workers(self, timeout=1.0):
+        return ["recorder@fuzz"]  # /readyz's 503 paths are tested in test_service_api
+
+
+_TAG = uuid.uuid4().hex[:8]
+KEY = 'fuzz-' + _TAG
+_SETTINGS = Settings(_env_file=None, redis_url=REDIS_DB_URL, key_prefix=f"twfuzz-{_TAG}", queue=f"twfuzz-{_TAG}",
+                     warm_environment=False, max_active_runs_per_key=10**6, api_key=KEY)
+app = create_app(_SETTINGS)
+app.state.queue = RecordingQueue()
+CALLS = {"n": 0, "5xx": 0}
+
+
+class _Count:
+    def __init__(self, inner):
+        self.inner = inner
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.inner(scope, receive, send)
+        CALLS["n"] += 1
+
+        async def _send(msg):
+            if msg["type"] == "http.response.start" and msg["status"] >= 500:
+                CALLS["5xx"] += 1
+            await send(msg)
+
+        return await self.inner(scope, receive, _send)
+
+
+counted = _Count(app)
+schema = schemathesis.openapi.from_asgi("/openapi.json", counted)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _clean():
+    yield
+    _cleanup(REDIS_DB_URL, _SETTINGS.key_prefix, _SETTINGS.queue)
+
+
+@schema.parametrize()
+@settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+def test_api_conforms_to_its_schema(case):
+    # sim_core's semantic rules (ISO dates, cross-field checks), the rover-sol cap and the list of
+    # offered terrains are not expressible in JSON Schema: those schema-valid bodies get a 422
+    # naming the field, which is correct, so "positive data acceptance" is not checked here.
+    case.call_and_validate(headers={'X-API-Key': KEY}, excluded_checks=[positive_data_acceptance])
+
+
+def test_zz_generated_at_least_1000_requests_without_5xx():
+    assert CALLS["n"] >= 1000, CALLS
+    assert CALLS["5xx"] == 0, CALLS
