@@ -9,6 +9,7 @@ Tasks take only the run id and a chunk index: parameters come from the run recor
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 
 from celery.exceptions import SoftTimeLimitExceeded
@@ -74,7 +75,15 @@ def run_chunk(self, run_id: str, index: int) -> str:
     params = from_dict(rec["params"])
     dt = params.numerics.dt_s
 
+    last = [0.0]
+
     def progress(p) -> None:
+        # two Redis round trips per batch add up on big runs: report at most every 0.25 s
+        # (and always at the end of the chunk)
+        now = time.monotonic()
+        if now - last[0] < 0.25 and p.rovers_done < p.rovers_total:
+            return
+        last[0] = now
         st.set_progress(run_id, index, p.rovers_done, p.steps_done, p.steps_total, sa.steps_to_sols(p.steps_done, dt))
         if st.cancel_requested(run_id):
             raise StopIteration  # kernel stops after this batch
@@ -143,9 +152,10 @@ def aggregate(self, run_id: str) -> str:
         parts = [sa.result_from_chunk(params, payloads[i], sa.read_tracks(d / "chunks" / f"{i:05d}.npz"))
                  for i in range(n_chunks)]
         merged = merge_results(parts)
-        terrain, climate = build_environment(params.environment)
-        save_products(merged, d, terrain=terrain)
-        result = {"statistics": swarm_statistics(merged), "metrics": sa.mission_metrics(merged, climate),
+        terrain, climate = build_environment(params.environment, params.rover.radius_m)
+        metrics = sa.mission_metrics(merged, climate)  # once: stats.json and the result share it
+        save_products(merged, d, terrain=terrain, climate=climate, metrics=metrics or None)
+        result = {"statistics": swarm_statistics(merged), "metrics": metrics,
                   "provenance": merged.provenance, "wall_time_s": merged.wall_time_s,
                   "rover_steps": merged.rover_steps,
                   "artifacts": {"trajectories": PRODUCT_FILES["trajectories"], "map": PRODUCT_FILES["map"]}}

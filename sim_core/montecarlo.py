@@ -7,6 +7,7 @@ worker) gets exactly the numbers it would get in a single-process run.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -128,6 +129,20 @@ def kernel_inputs(terrain: TerrainGrid, climate: ClimateGrid) -> dict[str, Any]:
     return dict(height=height, tgeom=tgeom, fields=fields, cgeom=cgeom, inv_scale_height=inv_h)
 
 
+@functools.lru_cache(maxsize=64)
+def run_horizon_s(params: SimulationParams) -> float:
+    """Simulated span of the whole run [s]: the longest rover life (or duration_sols).
+
+    Every chunk needs it for the common trajectory time axis; cached because with random
+    lifetimes it means drawing every rover's lifetime."""
+    if params.mission.duration_sols is not None:
+        return params.mission.duration_sols * SOL_S
+    if params.mission.lifetime.model == "fixed":
+        return params.mission.lifetime.mean_sols * SOL_S
+    _, _, life = initial_conditions(params, np.arange(params.mission.n_rovers))
+    return float(np.max(life))
+
+
 def _control_vectors(params: SimulationParams) -> tuple[np.ndarray, np.ndarray]:
     """Guidance and variability parameter vectors in the kernel's G_* / V_* layouts."""
     gd = params.guidance
@@ -193,13 +208,7 @@ def simulate_chunk(params: SimulationParams, start: int, stop: int, *,
         life = np.minimum(life, params.mission.duration_sols * SOL_S)
     n_steps = np.maximum(np.rint(life / dt), 0).astype(np.int64)
     # the run's time axis is set by the whole swarm, not by this chunk, so chunks line up
-    if params.mission.duration_sols is not None:
-        horizon_s = params.mission.duration_sols * SOL_S
-    elif params.mission.lifetime.model == "fixed":
-        horizon_s = params.mission.lifetime.mean_sols * SOL_S
-    else:
-        horizon_s = float(np.max(initial_conditions(params, np.arange(params.mission.n_rovers))[2])) \
-            if params.mission.n_rovers <= 100_000 else float(np.max(life))
+    horizon_s = run_horizon_s(params)
     out_every = max(1, int(round(num.output_interval_s / dt)))
     n_out = int(round(horizon_s / dt)) // out_every + 1
     t0 = _start(params)

@@ -15,6 +15,8 @@ from .params import to_dict
 
 __all__ = ["save_products", "PRODUCT_FILES"]
 
+MAP_MAX_TRACKS = 1000
+
 PRODUCT_FILES = {"stats": "stats.json", "trajectories": "trajectories.nc", "map": "map.png"}
 
 
@@ -60,9 +62,13 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
         start_utc=p.mission.start.utc,
     )
     relief = terrain if terrain is not None and terrain.height_m.size > 1 else builtin_terrain()
+    n = result.track_lat_deg.shape[0]
+    # a map of more than ~1000 tracks is unreadable and slow to draw: show an even subset
+    shown = np.unique(np.linspace(0, n - 1, min(n, MAP_MAX_TRACKS)).astype(int))
+    note = f" ({shown.size} of {n} tracks shown)" if shown.size < n else ""
     plot_track_map(paths["map"], height_m=relief.height_m, lat0_deg=relief.lat0_deg, dlat_deg=relief.dlat_deg,
-                   lon0_deg=relief.lon0_deg, dlon_deg=relief.dlon_deg, lat_deg=result.track_lat_deg,
-                   lon_deg=result.track_lon_deg,
+                   lon0_deg=relief.lon0_deg, dlon_deg=relief.dlon_deg, lat_deg=result.track_lat_deg[shown],
+                   lon_deg=result.track_lon_deg[shown],
                    title=f"{p.mission.n_rovers} rovers, {p.mission.lifetime.model} lifetime "
-                         f"{p.mission.lifetime.mean_sols:g} sols, seed {p.seed}")
+                         f"{p.mission.lifetime.mean_sols:g} sols, seed {p.seed}{note}")
     return paths

@@ -29,8 +29,9 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(1 << 20, ge=1, description="request body cap [bytes]")
     max_rover_sols: float = Field(2.0e6, gt=0, description="cap on n_rovers x simulated sols per run [rover-sol]")
     max_active_runs_per_key: int = Field(20, ge=1, description="cap on queued + running runs per API key")
-    chunk_rovers: int = Field(25, ge=1, description="rovers per chunk task")
-    max_chunks: int = Field(1000, ge=1, description="upper bound on chunks per run (chunks grow to respect it)")
+    chunk_rovers: int = Field(4, ge=1, description="minimum rovers per chunk task")
+    max_chunks: int = Field(32, ge=1, description="chunks per run at most (chunks grow to respect it): enough to spread "
+                            "over the workers, few enough that per-task overhead stays small")
     batch_rovers: int = Field(2, ge=1, description="rovers per kernel batch: progress and cancel checks happen between batches")
     chunk_max_attempts: int = Field(3, ge=1, description="deliveries of one chunk before the run fails (poison-message cap)")
     terrain_files: list[str] = Field(default_factory=list, description="terrain files clients may name in environment.terrain")
