@@ -39,6 +39,7 @@ def register(subparsers) -> None:
     s.add_argument("--out", default=None, help="download the products (trajectories.nc, map.png) into this directory")
     s.add_argument("--timeout", type=float, default=24 * 3600, help="give up waiting after this many seconds")
     s.set_defaults(func=_submit)
+    __import__("service.study_cli", fromlist=["register"]).register(subparsers)  # tumbleweed study (issue 8)
 
 
 # ---------------------------------------------------------------------------------------- serve

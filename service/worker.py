@@ -21,7 +21,7 @@ log = logging.getLogger(__name__)
 
 
 def make_celery(settings: Settings) -> Celery:
-    capp = Celery("tumbleweed", broker=settings.broker, backend=settings.backend, include=["service.tasks"])
+    capp = Celery("tumbleweed", broker=settings.broker, backend=settings.backend, include=["service.tasks", "service.studies"])
     vt = settings.visibility_timeout_s
     capp.conf.update(
         task_serializer="json", result_serializer="json", accept_content=["json"], result_accept_content=["json"],

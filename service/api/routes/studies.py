@@ -1,0 +1,329 @@
+"""/v1/studies: trade studies (design of experiments + global sensitivity) over the run API.
+
+``POST`` validates the spec, builds its design and starts the study driver (``service.studies``),
+which submits every case through ``POST /v1/runs``'s own code path (same queue, same run cache).
+``GET /{id}`` shows progress; ``GET /{id}/result`` the table of inputs and responses (JSON, or
+CSV with ``?format=csv``), Sobol' / Morris indices, main effects and the failed cases; plots and
+the table are artifacts.
+"""
+
+from __future__ import annotations
+
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Path as PathParam, Query, Request, Response
+from fastapi.responses import FileResponse
+from pydantic import BaseModel, ConfigDict, Field
+
+from ...models import Problem, RunRequest
+from ... import studies as S
+from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep
+from ..problems import ProblemException, problem_responses
+
+router = APIRouter(prefix="/studies", tags=["studies"])
+
+StudyId = Annotated[str, PathParam(pattern=r"^[0-9a-f]{32}$", description="study id (32 hex digits)")]
+ARTIFACTS = {"table.csv": "text/csv", "result.json": "application/json", "sensitivity.png": "image/png",
+             "tornado.png": "image/png", "scatter.png": "image/png"}
+_CFG = ConfigDict(extra="forbid")
+
+
+class DistributionModel(BaseModel):
+    model_config = _CFG
+    type: Literal["uniform", "loguniform", "normal", "truncnormal", "lognormal", "triangular"]
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    std: float | None = None
+    median: float | None = None
+    sigma: float | None = None
+    mode: float | None = None
+
+
+class FactorModel(BaseModel):
+    """A varied parameter: exactly one of ``levels``, ``range`` or ``distribution``."""
+
+    model_config = _CFG
+    name: str = Field(max_length=200, description="dotted parameter name, e.g. rover.radius_m")
+    levels: list[Any] | None = Field(None, max_length=1000, description="discrete values (full factorial, list, or equal-probability bins)")
+    range: list[float] | None = Field(None, min_length=2, max_length=2, description="[low, high] (uniform sampling)")
+    scale: Literal["linear", "log"] = "linear"
+    n_levels: int | None = Field(None, ge=1, le=1000, description="full factorial: levels spread over the range")
+    distribution: DistributionModel | None = None
+
+
+class DesignModel(BaseModel):
+    model_config = _CFG
+    type: Literal["full_factorial", "latin_hypercube", "sobol", "morris", "monte_carlo", "list"]
+    samples: int | None = Field(None, ge=1, le=1_000_000, description="LHS / Monte Carlo: cases; sobol: base N (power of 2; N(D+2) cases, N(2D+2) with second_order); morris: trajectories (N(D+1) cases)")
+    second_order: bool = False
+    num_levels: int = Field(4, ge=2, le=100, description="Morris grid levels (even)")
+    optimization: Literal["random-cd", "lloyd"] | None = None
+    cases: list[dict[str, Any]] | None = Field(None, max_length=20_000, description="list design: {factor: value} per case")
+
+
+class ResponseModel(BaseModel):
+    model_config = _CFG
+    name: str | None = Field(None, max_length=200)
+    path: str = Field(max_length=500, description="dotted path into the run result, e.g. statistics.distance_km.avg")
+
+
+class AnalysisModel(BaseModel):
+    model_config = _CFG
+    num_resamples: int = Field(100, ge=10, le=10_000, description="bootstrap resamples of the confidence intervals")
+    conf_level: float = Field(0.95, ge=0.5, lt=1)
+
+
+class StudyRequest(BaseModel):
+    model_config = _CFG
+    name: str = Field("", max_length=200)
+    description: str = Field("", max_length=4096)
+    base: RunRequest = Field(default_factory=RunRequest, description="base parameter set (as POST /v1/runs)")  # type: ignore[valid-type]
+    factors: list[FactorModel] = Field(default_factory=list, max_length=100)
+    design: DesignModel
+    responses: list[str | ResponseModel] = Field(min_length=1, max_length=100)
+    seed: int = Field(0, ge=0, lt=2**63, description="seeds the design (and per-case seeds)")
+    case_seeds: Literal["common", "per_case"] = Field("common", description="common: every case runs with base.seed (common random numbers; identical cases hit the run cache); per_case: SeedSequence(seed).spawn")
+    max_in_flight: int = Field(16, ge=1, le=10_000, description="runs of this study queued or running at once")
+    analysis: AnalysisModel = Field(default_factory=AnalysisModel)
+
+
+class StudyProgress(BaseModel):
+    fraction: float = Field(ge=0, le=1, description="share of cases ended")
+    cases_total: int
+    cases_pending: int
+    cases_in_flight: int
+    cases_succeeded: int
+    cases_failed: int
+    cases_cached: int = Field(description="cases answered by an existing identical run (run cache)")
+
+
+class StudyStatus(BaseModel):
+    id: str
+    name: str
+    status: Literal["queued", "running", "succeeded", "failed", "canceled"]
+    design: dict[str, Any]
+    progress: StudyProgress
+    created_at: datetime
+    started_at: datetime | None = None
+    finished_at: datetime | None = None
+    last_updated_at: datetime
+    error: Problem | None = None
+    links: dict[str, str] = Field(default_factory=dict)
+
+
+class StudyList(BaseModel):
+    items: list[StudyStatus]
+    total: int
+    offset: int
+    limit: int
+    next: str | None = None
+
+
+class StudyResult(BaseModel):
+    id: str
+    status: str
+    spec: dict[str, Any]
+    n_cases: int
+    n_succeeded: int
+    n_failed: int
+    columns: list[str]
+    table: list[dict[str, Any]] = Field(description="one row per case: factors, seed, run_id, responses, status, error")
+    summary: dict[str, Any]
+    sobol: dict[str, Any] | None = Field(description="per response: S1, S1_conf, ST, ST_conf (SALib layout) and intervals")
+    morris: dict[str, Any] | None = Field(description="per response: mu, mu_star, sigma, mu_star_conf")
+    effects: dict[str, Any] = Field(description="per response and factor: low/high group means, swing, Spearman rho")
+    failed_cases: list[dict[str, Any]]
+    artifacts: dict[str, str]
+    created_at: datetime
+    finished_at: datetime | None = None
+
+
+def _ts(x: float | None) -> datetime | None:
+    return None if x is None else datetime.fromtimestamp(x, tz=timezone.utc)
+
+
+def _ss(st, settings) -> S.StudyStore:
+    return S.StudyStore(st.r, settings.key_prefix, settings.run_ttl_s)
+
+
+def _not_found(study_id: str) -> ProblemException:
+    return ProblemException(404, f"no study {study_id}", kind="study-not-found", title="Study not found")
+
+
+def _celery(request: Request, queue, settings):
+    c = getattr(queue, "celery", None)
+    if c is None:  # a queue without a Celery app (tests' recorders): one of our own, on the same broker
+        c = getattr(request.app.state, "study_celery", None)
+        if c is None:
+            from ...worker import make_celery
+
+            c = request.app.state.study_celery = make_celery(settings)
+    return c
+
+
+def _status(request: Request, ss: S.StudyStore, rec: dict) -> dict:
+    cases = ss.cases(rec["id"])
+    counts = {"succeeded": 0, "failed": 0, "submitted": 0}
+    cached = 0
+    for c in cases.values():
+        counts[c["status"]] = counts.get(c["status"], 0) + 1
+        cached += bool(c.get("deduplicated"))
+    n = rec["n_cases"]
+    ended = counts["succeeded"] + counts["failed"]
+    links = {"self": str(request.url_for("get_study", study_id=rec["id"]))}
+    if rec["status"] == "succeeded":
+        links["result"] = str(request.url_for("get_study_result", study_id=rec["id"]))
+        for name in ARTIFACTS:
+            links[name] = str(request.url_for("get_study_artifact", study_id=rec["id"], name=name))
+    spec = rec["spec"]
+    return {"id": rec["id"], "name": spec.get("name", ""), "status": rec["status"],
+            "design": {**{k: v for k, v in spec["design"].items() if k != "cases"}, "n_cases": n,
+                       "factors": [f["name"] for f in spec["factors"]]},
+            "progress": {"fraction": ended / n if n else 1.0, "cases_total": n, "cases_pending": n - len(cases),
+                         "cases_in_flight": counts["submitted"], "cases_succeeded": counts["succeeded"],
+                         "cases_failed": counts["failed"], "cases_cached": cached},
+            "created_at": _ts(rec["created_at"]), "started_at": _ts(rec.get("started_at")),
+            "finished_at": _ts(rec.get("finished_at")), "last_updated_at": _ts(rec["updated_at"]),
+            "error": rec.get("error"), "links": links}
+
+
+@router.post("", status_code=202, response_model=StudyStatus, summary="Start a trade study",
+             responses={**problem_responses(400, 401, 413, 422, 503)})
+def submit_study(request: Request, response: Response, body: StudyRequest, settings: SettingsDep, st: StoreDep,
+                 queue: QueueDep, owner: OwnerDep):
+    """202 + ``Location``. Factor names, the design and the base parameter set are checked here
+    (422 naming the field); a *case* whose values are out of bounds is not rejected: it is
+    recorded as a failed case of the study with its problem details."""
+    from sim_core.params import ParameterError, from_dict
+    from sim_core.studies import StudyError, build_design, parse_spec
+
+    raw = body.model_dump(mode="json", exclude_unset=True)
+    raw["base"] = body.base.model_dump(mode="json", exclude_unset=True)
+    raw["design"] = body.design.model_dump(mode="json", exclude_unset=True)
+    raw["factors"] = [f.model_dump(mode="json", exclude_unset=True) for f in body.factors]
+    for f, m in zip(raw["factors"], body.factors):
+        if m.distribution is not None:
+            f["distribution"] = m.distribution.model_dump(mode="json", exclude_none=True)
+    raw["responses"] = [r if isinstance(r, str) else r.model_dump(mode="json", exclude_none=True) for r in body.responses]
+    try:
+        from_dict(raw["base"])
+    except ParameterError as exc:
+        raise ProblemException(422, f"base.{exc.field}: {exc.message}", kind="invalid-parameters",
+                               title="Invalid parameters", errors=[{"field": f"base.{exc.field}", "message": exc.message}]) from None
+    try:
+        spec = parse_spec(raw)
+        design = build_design(spec)
+    except StudyError as exc:
+        raise ProblemException(422, f"{exc.field}: {exc.message}", kind="invalid-study", title="Invalid study",
+                               errors=[{"field": exc.field, "message": exc.message}]) from None
+    except ValueError as exc:  # a sampler's own check (SALib / scipy)
+        raise ProblemException(422, f"design: {exc}", kind="invalid-study", title="Invalid study",
+                               errors=[{"field": "design", "message": str(exc)}]) from None
+    ss = _ss(st, settings)
+    sid, token = ss.create(owner, spec.to_dict(), len(design))
+    try:
+        S.enqueue_tick(_celery(request, queue, settings), settings.queue, sid, token)
+    except Exception as exc:  # noqa: BLE001 - broker down: fail visibly
+        ss.finish(sid, "failed", error={"type": "about:blank", "title": "Service Unavailable", "status": 503,
+                                        "detail": f"could not enqueue: {exc}"})
+        raise ProblemException(503, "the work queue is unavailable", headers={"Retry-After": "10"}) from None
+    response.headers["Location"] = f"{settings.api_v1_str}/studies/{sid}"
+    response.headers["Retry-After"] = str(settings.retry_after_s)
+    return _status(request, ss, ss.get(sid))
+
+
+@router.get("", response_model=StudyList, summary="List studies, newest first", responses={**problem_responses(401, 422)})
+def list_studies(request: Request, st: StoreDep, settings: SettingsDep, _owner: OwnerDep,
+                 limit: Annotated[int, Query(ge=1, le=100, description="page size")] = 20,
+                 offset: Annotated[int, Query(ge=0, le=1_000_000, description="items to skip")] = 0):
+    ss = _ss(st, settings)
+    ids, total = ss.list(offset, limit)
+    items = [_status(request, ss, rec) for rec in (ss.get(i) for i in ids) if rec is not None]
+    nxt = str(request.url.include_query_params(offset=offset + limit, limit=limit)) if offset + limit < total else None
+    return {"items": items, "total": total, "offset": offset, "limit": limit, "next": nxt}
+
+
+@router.get("/{study_id}", response_model=StudyStatus, summary="Study status and progress",
+            responses={**problem_responses(401, 404, 422)})
+def get_study(request: Request, study_id: StudyId, st: StoreDep, queue: QueueDep, settings: SettingsDep,
+              _owner: OwnerDep):
+    ss = _ss(st, settings)
+    rec = ss.get(study_id)
+    if rec is None:
+        raise _not_found(study_id)
+    if rec["status"] not in S.STUDY_TERMINAL and time.time() - rec.get("last_tick_at", 0.0) > max(
+            10 * S.TICK_S, settings.aggregate_stale_s) and not st.r.exists(ss.key(study_id, "lock")):
+        try:  # watchdog: the driver chain was lost (killed worker, lost message): start a new one
+            S.enqueue_tick(_celery(request, queue, settings), settings.queue, study_id, ss.new_tick(study_id))
+        except Exception:  # noqa: BLE001 - never break a status read
+            pass
+    return _status(request, ss, rec)
+
+
+@router.delete("/{study_id}", response_model=StudyStatus, summary="Cancel a study (the record is kept)",
+               responses={202: {"model": StudyStatus, "description": "canceled"}, **problem_responses(401, 404, 422)})
+def cancel_study(request: Request, response: Response, study_id: StudyId, st: StoreDep, settings: SettingsDep,
+                 _owner: OwnerDep):
+    """Stops submitting cases and cancels the in-flight runs the study created (runs it shares
+    through the run cache are left alone). 200 with the unchanged record if it had ended."""
+    ss = _ss(st, settings)
+    if ss.get(study_id) is None:
+        raise _not_found(study_id)
+    if S.cancel(ss, st, study_id):
+        response.status_code = 202
+    return _status(request, ss, ss.get(study_id))
+
+
+def _finished(ss: S.StudyStore, study_id: str) -> dict:
+    rec = ss.get(study_id)
+    if rec is None:
+        raise _not_found(study_id)
+    if rec["status"] != "succeeded":
+        raise ProblemException(409, f"study {study_id} is {rec['status']}; the result exists once it has succeeded",
+                               kind="study-not-finished", title="Result not available", study_status=rec["status"])
+    return rec
+
+
+@router.get("/{study_id}/result", response_model=StudyResult,
+            summary="Table of inputs and responses, Sobol' / Morris indices, main effects, failed cases",
+            responses={200: {"content": {"text/csv": {"schema": {"type": "string"}}},
+                             "description": "JSON (default) or the table as CSV (?format=csv)"},
+                       **problem_responses(401, 404, 409, 422)})
+def get_study_result(request: Request, study_id: StudyId, st: StoreDep, settings: SettingsDep, _owner: OwnerDep,
+                     format: Annotated[Literal["json", "csv"], Query(description="json (default) or csv (the table)")] = "json"):
+    from sim_core.studies import table_csv, table_rows
+    from sim_core.studies.analysis import table_columns
+
+    ss = _ss(st, settings)
+    rec = _finished(ss, study_id)
+    spec, design = S.spec_and_design(study_id, rec["spec"])
+    rows = table_rows(spec, design, S.build_outcomes(ss, study_id, len(design)))
+    if format == "csv":
+        return Response(table_csv(spec, rows), media_type="text/csv",
+                        headers={"Content-Disposition": f'attachment; filename="{study_id}-table.csv"'})
+    res = rec["result"]
+    return {"id": study_id, "status": rec["status"], "spec": rec["spec"], "n_cases": res["n_cases"],
+            "n_succeeded": res["n_succeeded"], "n_failed": res["n_failed"], "columns": table_columns(spec),
+            "table": rows, "summary": res["summary"], "sobol": res.get("sobol"), "morris": res.get("morris"),
+            "effects": res["effects"], "failed_cases": res["failed_cases"],
+            "artifacts": {n: str(request.url_for("get_study_artifact", study_id=study_id, name=n)) for n in ARTIFACTS},
+            "created_at": _ts(rec["created_at"]), "finished_at": _ts(rec.get("finished_at"))}
+
+
+@router.get("/{study_id}/artifacts/{name}", summary="Download the table (CSV), the result (JSON) or a plot (PNG)",
+            response_class=FileResponse,
+            responses={200: {"content": {m: {} for m in set(ARTIFACTS.values())}, "description": "the file"},
+                       **problem_responses(401, 404, 409, 422)})
+def get_study_artifact(study_id: StudyId,
+                       name: Annotated[str, PathParam(pattern="^(table\\.csv|result\\.json|sensitivity\\.png|tornado\\.png|scatter\\.png)$")],
+                       st: StoreDep, settings: SettingsDep, _owner: OwnerDep):
+    ss = _ss(st, settings)
+    _finished(ss, study_id)
+    path = S.study_dir(settings.artifacts_dir, study_id) / name
+    if not Path(path).is_file():
+        raise ProblemException(404, f"{name} of study {study_id} is no longer stored", kind="artifact-missing")
+    return FileResponse(path, media_type=ARTIFACTS[name], filename=f"{study_id}-{name}")

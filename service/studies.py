@@ -1,0 +1,357 @@
+"""Trade studies on the service: records in Redis, the fan-out driver and its Celery task.
+
+A study's cases go through the *same* submission path as ``POST /v1/runs``
+(:func:`service.api.routes.runs.submit_run`: validation, rover-sol cap, per-key active cap,
+dedup/run cache, enqueueing), so an identical case is the existing run and a run submitted by
+hand is reused by a study and vice versa. The driver is the ``tumbleweed.study_advance`` task:
+each tick collects finished runs, submits pending cases (at most ``max_in_flight`` of the
+study's runs queued or running, and backing off on 429/503), re-schedules itself, and when
+every case has ended analyses the study (sim_core.studies) and writes its artifacts.
+A case whose parameters are rejected, whose run fails or whose response is missing is recorded
+as failed with its problem details; it never aborts the study.
+
+Keys (``P`` = ``settings.key_prefix``)::
+
+    P:study:{id}            hash: owner, status, spec (JSON, canonical), n_cases, next_case, tick,
+                            created_at/started_at/finished_at/updated_at/last_tick_at, error, result (JSON)
+    P:study:{id}:cases      hash case index -> {status, run_id, deduplicated, responses, error} JSON
+    P:study:{id}:inflight   set of case indices whose run is queued or running
+    P:study:{id}:lock       driver lock (SET NX EX): one tick at a time
+    P:studies               sorted set id -> created_at
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+import uuid
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+from sim_core.studies import (CaseOutcome, ResponseError, analyze, build_design, case_parameters,
+                              extract_responses, parse_spec, write_outputs)
+from sim_core.studies.design import DesignMatrix
+from sim_core.studies.spec import StudySpec
+
+from .core.config import get_settings
+from .store import json_safe
+from .worker import celery_app
+
+__all__ = ["StudyStore", "advance", "study_advance", "study_dir", "STUDY_TERMINAL", "TICK_S", "build_outcomes"]
+
+log = logging.getLogger(__name__)
+
+STUDY_TERMINAL = frozenset({"succeeded", "failed", "canceled"})
+TICK_S = 0.5  # driver poll interval [s]
+LOCK_S = 120
+
+
+def study_dir(artifacts_dir: str | Path, study_id: str) -> Path:
+    return Path(artifacts_dir) / "studies" / study_id
+
+
+class StudyStore:
+    def __init__(self, client, prefix: str, ttl_s: int):
+        self.r, self.p, self.ttl = client, prefix, ttl_s
+
+    def key(self, study_id: str, *sub: str) -> str:
+        return ":".join((self.p, "study", study_id, *sub))
+
+    def create(self, owner: str, spec: dict, n_cases: int) -> tuple[str, str]:
+        sid, token, now = uuid.uuid4().hex, uuid.uuid4().hex, time.time()
+        pipe = self.r.pipeline()
+        pipe.hset(self.key(sid), mapping={"id": sid, "owner": owner, "status": "queued", "spec": json.dumps(spec),
+                                          "n_cases": n_cases, "next_case": 0, "tick": token,
+                                          "created_at": repr(now), "updated_at": repr(now), "last_tick_at": repr(now)})
+        pipe.expire(self.key(sid), self.ttl)
+        pipe.zadd(f"{self.p}:studies", {sid: now})
+        pipe.execute()
+        return sid, token
+
+    def get(self, study_id: str) -> dict | None:
+        raw = self.r.hgetall(self.key(study_id))
+        if not raw:
+            return None
+        rec: dict[str, Any] = dict(raw)
+        for f in ("spec", "error", "result"):
+            if f in rec:
+                rec[f] = json.loads(rec[f])
+        for f in ("n_cases", "next_case"):
+            rec[f] = int(rec[f])
+        for f in ("created_at", "updated_at", "started_at", "finished_at", "last_tick_at"):
+            if f in rec:
+                rec[f] = float(rec[f])
+        return rec
+
+    def update(self, study_id: str, **fields: Any) -> None:
+        m = {k: v if isinstance(v, (str, int)) else json.dumps(json_safe(v)) for k, v in fields.items()}
+        m["updated_at"] = repr(time.time())
+        self.r.hset(self.key(study_id), mapping=m)
+
+    def finish(self, study_id: str, status: str, **fields: Any) -> bool:
+        """Terminal status once (a canceled study is never turned into succeeded)."""
+        with self.r.pipeline() as pipe:
+            pipe.watch(self.key(study_id))
+            if pipe.hget(self.key(study_id), "status") in STUDY_TERMINAL:
+                pipe.reset()
+                return False
+            pipe.multi()
+            m = {k: v if isinstance(v, str) else json.dumps(json_safe(v)) for k, v in fields.items()}
+            now = repr(time.time())
+            pipe.hset(self.key(study_id), mapping={"status": status, "finished_at": now, "updated_at": now, **m})
+            try:
+                pipe.execute()
+            except Exception:  # noqa: BLE001 - WatchError: someone else ended it
+                return False
+        for sub in ("", "cases", "inflight"):
+            self.r.expire(self.key(study_id, sub) if sub else self.key(study_id), self.ttl)
+        return True
+
+    def cases(self, study_id: str) -> dict[int, dict]:
+        return {int(k): json.loads(v) for k, v in self.r.hgetall(self.key(study_id, "cases")).items()}
+
+    def set_case(self, study_id: str, index: int, case: dict) -> None:
+        self.r.hset(self.key(study_id, "cases"), str(index), json.dumps(json_safe(case)))
+        self.r.expire(self.key(study_id, "cases"), self.ttl)
+
+    def inflight(self, study_id: str) -> set[int]:
+        return {int(x) for x in self.r.smembers(self.key(study_id, "inflight"))}
+
+    def add_inflight(self, study_id: str, index: int) -> None:
+        self.r.sadd(self.key(study_id, "inflight"), index)
+        self.r.expire(self.key(study_id, "inflight"), self.ttl)
+
+    def drop_inflight(self, study_id: str, index: int) -> None:
+        self.r.srem(self.key(study_id, "inflight"), index)
+
+    def lock(self, study_id: str) -> bool:
+        return bool(self.r.set(self.key(study_id, "lock"), "1", nx=True, ex=LOCK_S))
+
+    def unlock(self, study_id: str) -> None:
+        self.r.delete(self.key(study_id, "lock"))
+
+    def new_tick(self, study_id: str) -> str:
+        token = uuid.uuid4().hex
+        self.update(study_id, tick=token, last_tick_at=repr(time.time()))
+        return token
+
+    def list(self, offset: int, limit: int) -> tuple[list[str], int]:
+        k = f"{self.p}:studies"
+        return list(self.r.zrevrange(k, offset, offset + limit - 1)), int(self.r.zcard(k))
+
+
+# ------------------------------------------------------------------------------------ design cache
+
+_DESIGNS: "OrderedDict[str, tuple[StudySpec, DesignMatrix]]" = OrderedDict()
+
+
+def spec_and_design(study_id: str, spec_dict: dict) -> tuple[StudySpec, DesignMatrix]:
+    """Designs are deterministic in the spec (seeded), so they are rebuilt, not stored; cached per process."""
+    hit = _DESIGNS.get(study_id)
+    if hit is None:
+        spec = parse_spec(spec_dict)
+        hit = _DESIGNS[study_id] = (spec, build_design(spec))
+        while len(_DESIGNS) > 8:
+            _DESIGNS.popitem(last=False)
+    return hit
+
+
+# ------------------------------------------------------------------------------------ submission
+
+class _Ctx:
+    """What ``runs.submit_run`` needs, outside of an HTTP request (the driver runs in a worker)."""
+
+    def __init__(self, settings, run_store, queue, owner: str, request=None):
+        self.settings, self.st, self.queue, self.owner = settings, run_store, queue, owner
+        self.request = request or _internal_request(settings)
+
+
+def _internal_request(settings):
+    from fastapi import APIRouter
+    from starlette.requests import Request
+
+    from .api.routes import runs
+
+    router = APIRouter()
+    router.include_router(runs.router, prefix=settings.api_v1_str)
+    return Request({"type": "http", "method": "POST", "path": f"{settings.api_v1_str}/studies", "root_path": "",
+                    "scheme": "http", "server": ("tumbleweed-study-driver", 80), "headers": [], "query_string": b"",
+                    "router": router})
+
+
+class _Retry(Exception):
+    """The service is busy (429 active-run cap, 503 queue down): leave the case pending."""
+
+
+def submit_case(ctx: _Ctx, params: dict) -> dict:
+    """POST /v1/runs semantics for one case; returns the run status body or raises ProblemException."""
+    from fastapi import Response
+    from pydantic import ValidationError
+
+    from .api.problems import ProblemException, _field
+    from .api.routes import runs
+    from .models import RunRequest
+
+    try:
+        body = RunRequest.model_validate_json(json.dumps(params))
+    except ValidationError as exc:  # the same problem details the API's validation handler gives
+        items = [{"field": _field(tuple(e.get("loc", ()))) or "body", "message": e.get("msg", ""), "type": e.get("type")}
+                 for e in exc.errors()]
+        raise ProblemException(422, "; ".join(f"{i['field']}: {i['message']}" for i in items[:5]),
+                               kind="invalid-parameters", title="Invalid parameters", errors=items) from None
+    return runs.submit_run(ctx.request, Response(), body, ctx.settings, ctx.st, ctx.queue, ctx.owner, None)
+
+
+def _problem_of(exc) -> dict:
+    from .api.problems import problem_body
+
+    return problem_body(exc.status, exc.detail, kind=exc.kind, title=exc.title, **exc.extra)
+
+
+def _collect(ss: StudyStore, run_store, study_id: str, spec: StudySpec, index: int, case: dict) -> bool:
+    """Update a submitted case from its run; True when the case has ended."""
+    run = run_store.get(case["run_id"])
+    if run is None:
+        case.update(status="failed", error={"type": "about:blank", "title": "Run record missing", "status": 500,
+                                            "detail": f"run {case['run_id']} no longer exists (expired?)"})
+    elif run["status"] == "succeeded":
+        try:
+            case.update(status="succeeded", responses=extract_responses(spec, run["result"]), error=None)
+        except ResponseError as exc:
+            case.update(status="failed", error={"type": "https://tumbleweed.example/problems/response-missing",
+                                                "title": "Response missing", "status": 422, "detail": str(exc)})
+    elif run["status"] in ("failed", "canceled"):
+        case.update(status="failed", error=run.get("error") or {"type": "about:blank", "title": f"Run {run['status']}",
+                                                                 "status": 500, "detail": f"run {run['status']}"})
+    else:
+        return False
+    ss.set_case(study_id, index, case)
+    ss.drop_inflight(study_id, index)
+    return True
+
+
+def advance(ss: StudyStore, ctx_factory, study_id: str) -> str:
+    """One driver tick: ``"more"`` (call again), ``"done"``, ``"locked"`` or ``"gone"``."""
+    rec = ss.get(study_id)
+    if rec is None:
+        return "gone"
+    if rec["status"] in STUDY_TERMINAL:
+        return "done"
+    if not ss.lock(study_id):
+        return "locked"
+    try:
+        ss.update(study_id, last_tick_at=repr(time.time()))
+        spec, design = spec_and_design(study_id, rec["spec"])
+        ctx = ctx_factory(rec["owner"])
+        if rec["status"] == "queued":
+            ss.update(study_id, status="running", started_at=repr(time.time()))
+        cases = ss.cases(study_id)
+        for i in sorted(ss.inflight(study_id)):
+            _collect(ss, ctx.st, study_id, spec, i, cases.get(i, {"status": "submitted", "run_id": None}))
+        inflight = ss.inflight(study_id)
+        nxt, n = rec["next_case"], rec["n_cases"]
+        while nxt < n and len(inflight) < spec.max_in_flight:
+            params = case_parameters(spec, design.cases[nxt], design.seeds[nxt])
+            case: dict[str, Any] = {"status": "submitted", "run_id": None, "deduplicated": False, "responses": {},
+                                    "error": None}
+            try:
+                status = submit_case(ctx, params)
+            except Exception as exc:  # noqa: BLE001 - a failed case never aborts the study
+                from .api.problems import ProblemException
+
+                if isinstance(exc, ProblemException) and exc.status in (429, 503):
+                    break  # busy: this case stays pending until a later tick
+                if isinstance(exc, ProblemException):
+                    case.update(status="failed", error=_problem_of(exc))
+                else:
+                    log.exception("study %s case %d: submission error", study_id, nxt)
+                    case.update(status="failed", error={"type": "about:blank", "title": "Submission failed",
+                                                        "status": 500, "detail": f"{type(exc).__name__}: {exc}"})
+                ss.set_case(study_id, nxt, case)
+            else:
+                case.update(run_id=status["id"], deduplicated=bool(status.get("deduplicated")))
+                ss.set_case(study_id, nxt, case)
+                ss.add_inflight(study_id, nxt)
+                if not _collect(ss, ctx.st, study_id, spec, nxt, case):  # a cached run may be finished already
+                    inflight.add(nxt)
+            nxt += 1
+            ss.update(study_id, next_case=nxt)
+        if nxt < n or ss.inflight(study_id):
+            return "more"
+        _finish(ss, study_id, spec, design)
+        return "done"
+    finally:
+        ss.unlock(study_id)
+
+
+def build_outcomes(ss: StudyStore, study_id: str, n: int) -> list[CaseOutcome | None]:
+    cases = ss.cases(study_id)
+    out: list[CaseOutcome | None] = []
+    for i in range(n):
+        c = cases.get(i)
+        out.append(None if c is None else CaseOutcome(
+            status=c["status"], error=c.get("error"), run_id=c.get("run_id"), deduplicated=bool(c.get("deduplicated")),
+            responses={k: (float("nan") if v is None else v) for k, v in (c.get("responses") or {}).items()}))
+    return out
+
+
+def _finish(ss: StudyStore, study_id: str, spec: StudySpec, design: DesignMatrix) -> None:
+    settings = get_settings()
+    try:
+        result = analyze(spec, design, build_outcomes(ss, study_id, len(design)))
+        write_outputs(result, spec, study_dir(settings.artifacts_dir, study_id))
+        stored = {k: v for k, v in result.items() if k not in ("table", "columns", "spec")}
+        ss.finish(study_id, "succeeded", result=stored)
+    except Exception as exc:  # noqa: BLE001
+        log.exception("analysis of study %s failed", study_id)
+        ss.finish(study_id, "failed", error={"type": "https://tumbleweed.example/problems/study-analysis-failed",
+                                             "title": "Study analysis failed", "status": 500,
+                                             "detail": f"{type(exc).__name__}: {exc}"})
+
+
+def cancel(ss: StudyStore, run_store, study_id: str) -> bool:
+    """Stop submitting; cancel the in-flight runs this study created (deduplicated ones belong to others)."""
+    if not ss.finish(study_id, "canceled"):
+        return False
+    cases = ss.cases(study_id)
+    for i in ss.inflight(study_id):
+        c = cases.get(i) or {}
+        if c.get("run_id") and not c.get("deduplicated"):
+            rec = run_store.get(c["run_id"])
+            if rec is not None and rec["status"] not in STUDY_TERMINAL:
+                run_store.request_cancel(c["run_id"])
+                if rec["status"] == "queued":
+                    run_store.transition(c["run_id"], "canceled")
+    return True
+
+
+# ------------------------------------------------------------------------------------ Celery task
+
+def _worker_ctx_factory():
+    from .api.deps import RunQueue
+    from .tasks import store
+
+    settings = get_settings()
+    queue = RunQueue(celery_app, settings.queue)
+    request = _internal_request(settings)
+    return lambda owner: _Ctx(settings, store(), queue, owner, request)
+
+
+def enqueue_tick(celery, queue_name: str, study_id: str, token: str, countdown: float | None = None) -> None:
+    celery.send_task("tumbleweed.study_advance", args=[study_id, token], queue=queue_name, countdown=countdown)
+
+
+@celery_app.task(name="tumbleweed.study_advance", bind=True, acks_late=True, ignore_result=True)
+def study_advance(self, study_id: str, token: str) -> str:
+    from .tasks import store
+
+    settings = get_settings()
+    ss = StudyStore(store().r, settings.key_prefix, settings.run_ttl_s)
+    if ss.r.hget(ss.key(study_id), "tick") != token:
+        return "stale tick"  # the API's watchdog started a new chain
+    state = advance(ss, _worker_ctx_factory(), study_id)
+    if state in ("more", "locked"):
+        study_advance.apply_async((study_id, token), countdown=TICK_S, queue=settings.queue)
+    return state

@@ -1,0 +1,149 @@
+"""``tumbleweed study STUDY.yaml``: run a trade study on a viewpoint service (or ``--local``ly).
+
+The YAML/JSON file is the body of ``POST /v1/studies`` (see ``sim_core.studies.spec``). With
+``--out DIR`` the result (``result.json``), the table (``table.csv``) and the plots are saved.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+import urllib.error
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("study", help="trade study: DOE sweep + Sobol'/Morris sensitivity (POST /v1/studies)")
+    p.add_argument("spec", help="study file (.yaml or .json): base, factors, design, responses, seed")
+    p.add_argument("--url", default=os.environ.get("TUMBLEWEED_URL", "http://127.0.0.1:8000"), help="service base URL")
+    p.add_argument("--api-key", default=os.environ.get("TUMBLEWEED_API_KEY"), help="X-API-Key (default: $TUMBLEWEED_API_KEY)")
+    p.add_argument("--out", default=None, help="save result.json, table.csv and the PNG plots here")
+    p.add_argument("--local", action="store_true", help="no service: simulate every case in this process")
+    p.add_argument("--no-wait", action="store_true", help="print the study id and return at once")
+    p.add_argument("--timeout", type=float, default=7 * 24 * 3600, help="give up waiting after this many seconds")
+    p.set_defaults(func=_study)
+
+
+def _load(path: str) -> dict:
+    text = Path(path).read_text(encoding="utf-8")
+    if path.endswith((".yaml", ".yml")):
+        import yaml
+
+        return yaml.safe_load(text) or {}
+    return json.loads(text)
+
+
+def _print_summary(res: dict) -> None:
+    print(f"{res['n_cases']} cases: {res['n_succeeded']} succeeded, {res['n_failed']} failed")
+    for name, s in res["summary"].items():
+        print(f"  {name}: mean {s['mean']}, min {s['min']}, max {s['max']} (n={s['n']})")
+    for kind, key in (("sobol", "ST"), ("morris", "mu_star")):
+        for name, block in (res.get(kind) or {}).items():
+            if "error" in block:
+                print(f"  {kind} {name}: {block['error']}")
+                continue
+            print(f"  {kind} {name}:")
+            for i, f in enumerate(block["factors"]):
+                if kind == "sobol":
+                    print(f"    {f:<36} S1 {block['S1'][i]:+.3f} +/- {block['S1_conf'][i]:.3f}   "
+                          f"ST {block['ST'][i]:+.3f} +/- {block['ST_conf'][i]:.3f}")
+                else:
+                    print(f"    {f:<36} mu* {block['mu_star'][i]:.4g} +/- {block['mu_star_conf'][i]:.3g}   "
+                          f"sigma {block['sigma'][i]:.4g}")
+    for c in res["failed_cases"][:20]:
+        err = c["error"] or {}
+        print(f"  failed case {c['case']} {c['factors']}: {err.get('detail') if isinstance(err, dict) else err}")
+
+
+def _local(spec_raw: dict, out: str | None) -> int:
+    from sim_core.studies import LocalSimulationModel, StudyError, parse_spec, run_study
+
+    try:
+        spec = parse_spec(spec_raw)
+    except StudyError as exc:
+        print(f"tumbleweed study: {exc}", file=sys.stderr)
+        return 2
+
+    def progress(i, n):
+        sys.stderr.write(f"\rcase {i}/{n}")
+        sys.stderr.flush()
+
+    res = run_study(spec, LocalSimulationModel(), out, progress=progress)
+    sys.stderr.write("\n")
+    _print_summary(res)
+    return 0
+
+
+def _study(args) -> int:
+    from .cli import _Http, _problem_text
+
+    try:
+        raw = _load(args.spec)
+    except (OSError, ValueError) as exc:
+        print(f"tumbleweed study: cannot read {args.spec}: {exc}", file=sys.stderr)
+        return 2
+    if args.local:
+        return _local(raw, args.out)
+    http = _Http(args.url, args.api_key)
+    try:
+        code, hdrs, body = http("POST", "/v1/studies", raw)
+    except urllib.error.URLError as exc:
+        print(f"tumbleweed study: cannot reach {args.url}: {exc.reason}", file=sys.stderr)
+        return 3
+    if code != 202:
+        print(f"tumbleweed study: rejected: {_problem_text(code, body)}", file=sys.stderr)
+        return 2
+    status = json.loads(body)
+    location = hdrs.get("Location") or hdrs.get("location") or f"/v1/studies/{status['id']}"
+    print(f"study {status['id']}: {status['progress']['cases_total']} cases", file=sys.stderr)
+    if args.no_wait:
+        print(status["id"])
+        return 0
+    t0 = time.monotonic()
+    try:
+        while status["status"] not in ("succeeded", "failed", "canceled"):
+            p = status["progress"]
+            sys.stderr.write(f"\r{status['status']:<9} {100 * p['fraction']:5.1f} %  {p['cases_succeeded']} ok, "
+                             f"{p['cases_failed']} failed, {p['cases_in_flight']} running, {p['cases_cached']} cached, "
+                             f"{time.monotonic() - t0:6.1f} s")
+            sys.stderr.flush()
+            if time.monotonic() - t0 > args.timeout:
+                print(f"\ntumbleweed study: still {status['status']} after {args.timeout:g} s", file=sys.stderr)
+                return 4
+            time.sleep(1.0)
+            code, _h, body = http("GET", location)
+            if code != 200:
+                print(f"\ntumbleweed study: {_problem_text(code, body)}", file=sys.stderr)
+                return 1
+            status = json.loads(body)
+    except KeyboardInterrupt:
+        http("DELETE", location)
+        print(f"\ntumbleweed study: canceled study {status['id']}", file=sys.stderr)
+        return 130
+    sys.stderr.write("\n")
+    if status["status"] != "succeeded":
+        err = status.get("error") or {}
+        print(f"tumbleweed study: {status['status']}: {err.get('detail', '')}", file=sys.stderr)
+        return 1
+    code, _h, body = http("GET", location + "/result")
+    if code != 200:
+        print(f"tumbleweed study: {_problem_text(code, body)}", file=sys.stderr)
+        return 1
+    res = json.loads(body)
+    _print_summary(res)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "result.json").write_text(json.dumps(res, indent=1))
+        for name, url in res["artifacts"].items():
+            if name == "result.json":
+                continue
+            code, _h, data = http("GET", url)
+            if code == 200:
+                (out / name).write_bytes(data)
+        print(f"result, table and plots in {out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,245 @@
+"""Study analysis: response extraction, results table (JSON / CSV), Sobol' S1/ST with bootstrap
+intervals and Morris screening (SALib), main effects for tornado charts.
+
+Indices come in SALib's layout (``S1``, ``S1_conf``, ``ST``, ``ST_conf``[, ``S2``]; ``mu``,
+``mu_star``, ``sigma``, ``mu_star_conf``), one list entry per factor in the spec's order, plus
+``*_interval`` = index -/+ conf. Sobol'/Morris need every case of their design: when some failed,
+the index block says so in ``error`` instead of silently analysing a broken sample.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .design import DesignMatrix
+from .spec import StudySpec
+
+__all__ = ["CaseOutcome", "ResponseError", "extract", "extract_responses", "analyze", "table_rows", "table_csv",
+           "table_columns"]
+
+
+class ResponseError(LookupError):
+    pass
+
+
+@dataclass
+class CaseOutcome:
+    """What one case produced: a result mapping (``succeeded``) or an error (``failed``)."""
+
+    status: str  # succeeded | failed
+    result: Mapping[str, Any] | None = None
+    error: Any = None  # problem dict or message
+    run_id: str | None = None
+    deduplicated: bool = False
+    responses: dict[str, float] = field(default_factory=dict)
+
+
+def extract(result: Any, path: str) -> float:
+    """The number at dotted ``path`` (list items by index: ``a.0.b``) of a nested result."""
+    cur = result
+    for part in path.split("."):
+        if isinstance(cur, Mapping) and part in cur:
+            cur = cur[part]
+        elif isinstance(cur, (list, tuple)) and part.lstrip("-").isdigit() and -len(cur) <= int(part) < len(cur):
+            cur = cur[int(part)]
+        else:
+            raise ResponseError(f"response {path!r}: no {part!r} in the result")
+    if isinstance(cur, bool):
+        return float(cur)
+    if isinstance(cur, (int, float, np.number)):
+        return float(cur)
+    if cur is None:
+        return math.nan  # JSON null (e.g. an undefined interval): the case has no value for it
+    raise ResponseError(f"response {path!r} is not a number but {type(cur).__name__}")
+
+
+def extract_responses(spec: StudySpec, result: Mapping[str, Any]) -> dict[str, float]:
+    return {r.name: extract(result, r.path) for r in spec.responses}
+
+
+def _f(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _fl(a) -> list[float | None]:
+    return [_f(v) for v in np.asarray(a, dtype=float).ravel()]
+
+
+def _jsonable(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, tuple):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+def table_rows(spec: StudySpec, design: DesignMatrix, outcomes: Sequence[CaseOutcome | None]) -> list[dict]:
+    rows = []
+    for i, (vals, out) in enumerate(zip(design.cases, outcomes)):
+        out = out or CaseOutcome(status="pending")
+        rows.append({"case": i, "status": out.status, "run_id": out.run_id, "deduplicated": out.deduplicated,
+                     "seed": design.seeds[i], "factors": {k: _jsonable(v) for k, v in vals.items()},
+                     "responses": {r.name: _f(out.responses[r.name]) if r.name in out.responses else None
+                                   for r in spec.responses},
+                     "error": out.error})
+    return rows
+
+
+def table_columns(spec: StudySpec) -> list[str]:
+    return (["case", "status", "run_id", "deduplicated", "seed"] + spec.factor_names
+            + [r.name for r in spec.responses] + ["error"])
+
+
+def table_csv(spec: StudySpec, rows: Sequence[Mapping]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(table_columns(spec))
+    for r in rows:
+        err = r.get("error")
+        if isinstance(err, Mapping):
+            err = err.get("detail") or err.get("title") or json.dumps(err)
+        w.writerow([r["case"], r["status"], r.get("run_id") or "", r.get("deduplicated", False), r["seed"]]
+                   + [json.dumps(v) if isinstance(v, (list, tuple)) else v for v in (r["factors"].get(n) for n in spec.factor_names)]
+                   + ["" if r["responses"].get(x.name) is None else repr(r["responses"][x.name]) for x in spec.responses]
+                   + [err or ""])
+    return buf.getvalue()
+
+
+def _response_matrix(spec: StudySpec, outcomes: Sequence[CaseOutcome | None]) -> np.ndarray:
+    y = np.full((len(outcomes), len(spec.responses)), np.nan)
+    for i, o in enumerate(outcomes):
+        if o is not None and o.status == "succeeded":
+            for j, r in enumerate(spec.responses):
+                y[i, j] = o.responses.get(r.name, np.nan)
+    return y
+
+
+def _sobol(spec: StudySpec, design: DesignMatrix, y: np.ndarray) -> dict:
+    from SALib.analyze import sobol
+
+    out = {}
+    for j, r in enumerate(spec.responses):
+        yj = y[:, j]
+        bad = int(np.count_nonzero(~np.isfinite(yj)))
+        if bad:
+            out[r.name] = {"error": f"{bad} of {yj.size} cases have no value; Sobol' indices need the whole "
+                                    "Saltelli sample", "factors": spec.factor_names}
+            continue
+        if np.ptp(yj) == 0:
+            out[r.name] = {"error": "the response is constant over the sample (no variance to apportion)",
+                           "factors": spec.factor_names}
+            continue
+        res = sobol.analyze(design.problem, yj, calc_second_order=spec.design.second_order,
+                            num_resamples=spec.num_resamples, conf_level=spec.conf_level, seed=spec.seed)
+        block: dict[str, Any] = {"factors": spec.factor_names, "N": spec.design.samples,
+                                 "num_resamples": spec.num_resamples, "conf_level": spec.conf_level}
+        for key in ("S1", "S1_conf", "ST", "ST_conf"):
+            block[key] = _fl(res[key])
+        for key in ("S1", "ST"):
+            block[f"{key}_interval"] = [[_f(s - c), _f(s + c)] for s, c in zip(res[key], res[f"{key}_conf"])]
+        if spec.design.second_order:
+            block["S2"] = [_fl(row) for row in res["S2"]]
+            block["S2_conf"] = [_fl(row) for row in res["S2_conf"]]
+        out[r.name] = block
+    return out
+
+
+def _morris(spec: StudySpec, design: DesignMatrix, y: np.ndarray) -> dict:
+    from SALib.analyze import morris
+
+    out = {}
+    for j, r in enumerate(spec.responses):
+        yj = y[:, j]
+        bad = int(np.count_nonzero(~np.isfinite(yj)))
+        if bad:
+            out[r.name] = {"error": f"{bad} of {yj.size} cases have no value; Morris needs whole trajectories",
+                           "factors": spec.factor_names}
+            continue
+        res = morris.analyze(design.problem, design.unit, yj, num_resamples=spec.num_resamples,
+                             conf_level=spec.conf_level, num_levels=spec.design.num_levels, seed=spec.seed)
+        out[r.name] = {"factors": spec.factor_names, "trajectories": spec.design.samples,
+                       "units": "response change per unit of the normalised factor range",
+                       **{k: _fl(res[k]) for k in ("mu", "mu_star", "sigma", "mu_star_conf")}}
+    return out
+
+
+def _ordinal(values: list) -> tuple[np.ndarray, list] | None:
+    """Numeric codes of a factor's values (levels in first-seen order for non-numbers)."""
+    if all(isinstance(v, (int, float, np.number)) and not isinstance(v, bool) for v in values):
+        return np.asarray(values, dtype=float), []
+    keys = [json.dumps(_jsonable(v)) for v in values]
+    uniq = list(dict.fromkeys(keys))
+    return np.asarray([uniq.index(k) for k in keys], dtype=float), [json.loads(u) for u in uniq]
+
+
+def _effects(spec: StudySpec, design: DesignMatrix, y: np.ndarray) -> dict:
+    """Per response and factor: mean response in the factor's low and high groups (lowest / highest
+    level, or lower / upper quartile of a continuous factor), their swing, and Spearman's rho."""
+    from scipy.stats import spearmanr
+
+    out: dict[str, dict] = {}
+    for j, r in enumerate(spec.responses):
+        yj = y[:, j]
+        ok = np.isfinite(yj)
+        block = {}
+        for f in spec.factors:
+            x, labels = _ordinal([c.get(f.name) for c in design.cases])
+            xs, ys = x[ok], yj[ok]
+            e: dict[str, Any] = {"low": None, "high": None, "swing": None, "spearman_rho": None,
+                                 "low_value": None, "high_value": None}
+            if xs.size >= 2 and np.ptp(xs) > 0:
+                uniq = np.unique(xs)
+                if uniq.size <= 12:
+                    lo_m, hi_m = xs == uniq[0], xs == uniq[-1]
+                    lo_v, hi_v = uniq[0], uniq[-1]
+                else:
+                    q1, q3 = np.quantile(xs, [0.25, 0.75])
+                    lo_m, hi_m = xs <= q1, xs >= q3
+                    lo_v, hi_v = float(xs[lo_m].mean()), float(xs[hi_m].mean())
+                lo, hi = float(ys[lo_m].mean()), float(ys[hi_m].mean())
+                e.update(low=_f(lo), high=_f(hi), swing=_f(hi - lo),
+                         low_value=labels[int(lo_v)] if labels else _f(lo_v),
+                         high_value=labels[int(hi_v)] if labels else _f(hi_v))
+                if np.ptp(ys) > 0:
+                    e["spearman_rho"] = _f(spearmanr(xs, ys).statistic)
+            block[f.name] = e
+        out[r.name] = block
+    return out
+
+
+def _summary(spec: StudySpec, y: np.ndarray) -> dict:
+    out = {}
+    for j, r in enumerate(spec.responses):
+        v = y[:, j][np.isfinite(y[:, j])]
+        out[r.name] = {"path": r.path, "n": int(v.size),
+                       "mean": _f(v.mean()) if v.size else None, "std": _f(v.std(ddof=1)) if v.size > 1 else None,
+                       "min": _f(v.min()) if v.size else None, "max": _f(v.max()) if v.size else None}
+    return out
+
+
+def analyze(spec: StudySpec, design: DesignMatrix, outcomes: Sequence[CaseOutcome | None]) -> dict[str, Any]:
+    """Everything but the plots: table, per-response summary, Sobol' / Morris, main effects, failures."""
+    y = _response_matrix(spec, outcomes)
+    rows = table_rows(spec, design, outcomes)
+    n_ok = sum(1 for o in outcomes if o is not None and o.status == "succeeded")
+    res: dict[str, Any] = {
+        "spec": spec.to_dict(),
+        "n_cases": len(design), "n_succeeded": n_ok,
+        "n_failed": sum(1 for o in outcomes if o is not None and o.status == "failed"),
+        "columns": table_columns(spec), "table": rows,
+        "summary": _summary(spec, y),
+        "sobol": _sobol(spec, design, y) if spec.design.type == "sobol" else None,
+        "morris": _morris(spec, design, y) if spec.design.type == "morris" else None,
+        "effects": _effects(spec, design, y),
+        "failed_cases": [{"case": r["case"], "factors": r["factors"], "run_id": r["run_id"], "error": r["error"]}
+                         for r in rows if r["status"] == "failed"],
+    }
+    return res

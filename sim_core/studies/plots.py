@@ -1,0 +1,144 @@
+"""Study plots (PNG, matplotlib ``Figure`` on the Agg canvas: no pyplot state, thread-safe, written atomically).
+
+* ``sensitivity.png``: per response, Sobol' S1/ST bars with bootstrap intervals, else Morris mu*
+  with sigma, else the tornado swing;
+* ``tornado.png``: per response, the low -> high main-effect bars of each factor, largest on top;
+* ``scatter.png``: response (rows) against each factor (columns), failed cases left out.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+__all__ = ["write_plots", "PLOT_FILES"]
+
+PLOT_FILES = ("sensitivity.png", "tornado.png", "scatter.png")
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; the API reads what a worker wrote
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _save(fig, path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    _atomic_bytes(path, buf.getvalue())
+
+
+def _short(name: str) -> str:
+    return name if len(name) <= 28 else "..." + name[-25:]
+
+
+def _sensitivity(ax, resp: str, result: Mapping[str, Any]) -> None:
+    names = [f["name"] for f in result["spec"]["factors"]]
+    y = np.arange(len(names))
+    sob = (result.get("sobol") or {}).get(resp)
+    mor = (result.get("morris") or {}).get(resp)
+    if sob and "S1" in sob:
+        s1, st = np.array(sob["S1"], float), np.array(sob["ST"], float)
+        ax.barh(y - 0.2, s1, 0.4, xerr=np.array(sob["S1_conf"], float), label="S1 (first order)", color="#4c72b0")
+        ax.barh(y + 0.2, st, 0.4, xerr=np.array(sob["ST_conf"], float), label="ST (total)", color="#dd8452")
+        ax.set_xlabel(f"Sobol' index ({100 * sob['conf_level']:.0f} % bootstrap interval)")
+        ax.legend(fontsize=8, loc="lower right")
+    elif mor and "mu_star" in mor:
+        ax.barh(y, np.array(mor["mu_star"], float), xerr=np.array(mor["mu_star_conf"], float), color="#55a868",
+                label="mu*")
+        ax.plot(np.array(mor["sigma"], float), y, "kd", label="sigma")
+        ax.set_xlabel("Morris mu* (per normalised factor range)")
+        ax.legend(fontsize=8, loc="lower right")
+    else:
+        eff = result["effects"][resp]
+        sw = np.array([abs(eff[n]["swing"]) if eff[n]["swing"] is not None else np.nan for n in names])
+        ax.barh(y, sw, color="#8172b3")
+        ax.set_xlabel("|main-effect swing| (high - low group mean)")
+    ax.set_yticks(y, [_short(n) for n in names], fontsize=8)
+    ax.set_title(resp, fontsize=9)
+    ax.grid(axis="x", alpha=0.3)
+
+
+def _tornado(ax, resp: str, result: Mapping[str, Any]) -> None:
+    eff = result["effects"][resp]
+    base = result["summary"][resp]["mean"]
+    items = [(n, e) for n, e in eff.items() if e["swing"] is not None]
+    items.sort(key=lambda t: abs(t[1]["swing"]))
+    for k, (n, e) in enumerate(items):
+        lo, hi = e["low"] - (base or 0.0), e["high"] - (base or 0.0)
+        ax.barh(k, lo, color="#4c72b0", label="factor low" if k == 0 else None)
+        ax.barh(k, hi, color="#c44e52", label="factor high" if k == 0 else None)
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_yticks(range(len(items)), [_short(n) for n, _ in items], fontsize=8)
+    ax.set_xlabel(f"response - mean ({base:.4g})" if base is not None else "response")
+    ax.set_title(resp, fontsize=9)
+    if items:
+        ax.legend(fontsize=8, loc="lower right")
+    ax.grid(axis="x", alpha=0.3)
+
+
+def write_plots(result: Mapping[str, Any], out_dir: str | os.PathLike) -> dict[str, Path]:
+    """Write :data:`PLOT_FILES` for an :func:`~sim_core.studies.analysis.analyze` result."""
+    from matplotlib.figure import Figure
+
+    out = Path(out_dir)
+    resps = list(result["summary"])
+    names = [f["name"] for f in result["spec"]["factors"]]
+    nr, nf = len(resps), len(names)
+    paths = {}
+
+    fig = Figure(figsize=(6.5, max(2.5, 0.5 + (0.45 * nf + 0.8) * nr)), layout="constrained")
+    for i, r in enumerate(resps):
+        _sensitivity(fig.add_subplot(nr, 1, i + 1), r, result)
+    paths["sensitivity.png"] = out / "sensitivity.png"
+    _save(fig, paths["sensitivity.png"])
+
+    fig = Figure(figsize=(6.5, max(2.5, 0.5 + (0.45 * nf + 0.8) * nr)), layout="constrained")
+    for i, r in enumerate(resps):
+        _tornado(fig.add_subplot(nr, 1, i + 1), r, result)
+    paths["tornado.png"] = out / "tornado.png"
+    _save(fig, paths["tornado.png"])
+
+    ncol, nrow = min(nf, 8), min(nr, 8)
+    fig = Figure(figsize=(2.6 * ncol + 0.5, 2.2 * nrow + 0.5), layout="constrained")
+    rows = [r for r in result["table"] if r["status"] == "succeeded"]
+    for i, resp in enumerate(resps[:nrow]):
+        for j, fac in enumerate(names[:ncol]):
+            ax = fig.add_subplot(nrow, ncol, i * ncol + j + 1)
+            xs = [r["factors"].get(fac) for r in rows]
+            ys = [r["responses"].get(resp) for r in rows]
+            pts = [(x, y) for x, y in zip(xs, ys) if y is not None]
+            if pts:
+                x, y = zip(*pts)
+                if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x):
+                    labels = list(dict.fromkeys(map(str, x)))
+                    ax.set_xticks(range(len(labels)), labels, fontsize=7, rotation=30)
+                    x = [labels.index(str(v)) for v in x]
+                ax.scatter(x, y, s=8 if len(pts) > 200 else 16, alpha=0.6, edgecolors="none")
+            if i == nrow - 1:
+                ax.set_xlabel(_short(fac), fontsize=8)
+            if j == 0:
+                ax.set_ylabel(_short(resp), fontsize=8)
+            ax.tick_params(labelsize=7)
+    paths["scatter.png"] = out / "scatter.png"
+    _save(fig, paths["scatter.png"])
+    return paths

@@ -1,0 +1,441 @@
+"""Study specifications: factors (dotted parameter, range / levels / distribution), design, responses.
+
+A study spec is a plain mapping (JSON / YAML / the body of ``POST /v1/studies``)::
+
+    name: radius-vs-mass
+    base: {mission: {n_rovers: 3, duration_sols: 1}}      # nested parameters (sim_core.params.to_dict)
+    factors:
+      - {name: rover.radius_m, levels: [2.5, 4.0]}
+      - {name: rover.mass_kg, range: [10, 20], n_levels: 3}        # full factorial: 3 levels
+      - {name: mission.start.ls_deg, distribution: {type: normal, mean: 90, std: 10}}
+    design: {type: latin_hypercube, samples: 64}                  # or full_factorial, sobol, morris, list, monte_carlo
+    responses: [statistics.distance_km.avg, {name: coverage, path: metrics.coverage.global_fraction}]
+    seed: 42
+    case_seeds: common                                            # or per_case (SeedSequence(seed).spawn)
+
+Parsing is strict: every problem raises :class:`StudyError` naming the offending field
+(``factors[1].range``), so the service can answer 422 with the field, like ``/v1/runs``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+__all__ = ["StudyError", "Factor", "Distribution", "Design", "Response", "StudySpec", "parse_spec", "DESIGNS",
+           "MAX_CASES"]
+
+DESIGNS = ("full_factorial", "latin_hypercube", "sobol", "morris", "monte_carlo", "list")
+DISTRIBUTIONS = ("uniform", "loguniform", "normal", "truncnormal", "lognormal", "triangular")
+MAX_CASES = 100_000
+_SPEC_KEYS = {"name", "description", "base", "factors", "design", "responses", "seed", "case_seeds", "analysis",
+              "max_in_flight"}
+
+
+class StudyError(ValueError):
+    """Invalid study specification; ``field`` is the dotted location (e.g. ``factors[0].range``)."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(f"{field}: {message}")
+        self.field, self.message = field, message
+
+
+def _num(x: Any, where: str) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+        raise StudyError(where, f"expected a finite number, got {x!r}")
+    return float(x)
+
+
+def _keys(d: Any, allowed: set[str], where: str) -> Mapping[str, Any]:
+    if not isinstance(d, Mapping):
+        raise StudyError(where, f"expected a mapping, got {type(d).__name__}")
+    unknown = sorted(set(d) - allowed)
+    if unknown:
+        raise StudyError(f"{where}.{unknown[0]}" if where else unknown[0],
+                         f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    return d
+
+
+@dataclass(frozen=True)
+class Distribution:
+    """``type`` with its parameters: uniform(low, high), loguniform(low, high), normal(mean, std),
+    truncnormal(mean, std, low, high), lognormal(median, sigma) and triangular(low, mode, high)."""
+
+    type: str
+    params: dict[str, float]
+
+    _NEEDS = {"uniform": ("low", "high"), "loguniform": ("low", "high"), "normal": ("mean", "std"),
+              "truncnormal": ("mean", "std", "low", "high"), "lognormal": ("median", "sigma"),
+              "triangular": ("low", "mode", "high")}
+
+    @classmethod
+    def parse(cls, d: Any, where: str) -> "Distribution":
+        if not isinstance(d, Mapping) or "type" not in d:
+            raise StudyError(where, f"expected a mapping with 'type' (one of {', '.join(DISTRIBUTIONS)})")
+        kind = d["type"]
+        if kind not in cls._NEEDS:
+            raise StudyError(f"{where}.type", f"must be one of {', '.join(DISTRIBUTIONS)}; got {kind!r}")
+        need = cls._NEEDS[kind]
+        _keys(d, {"type", *need}, where)
+        missing = [k for k in need if k not in d]
+        if missing:
+            raise StudyError(f"{where}.{missing[0]}", f"required for a {kind} distribution")
+        p = {k: _num(d[k], f"{where}.{k}") for k in need}
+        if "std" in p and p["std"] <= 0 or "sigma" in p and p["sigma"] <= 0:
+            raise StudyError(where, "the spread (std / sigma) must be > 0")
+        if "low" in p and p["low"] >= p["high"]:
+            raise StudyError(f"{where}.high", "must be above low")
+        if kind == "loguniform" and p["low"] <= 0 or kind == "lognormal" and p["median"] <= 0:
+            raise StudyError(where, "log distributions need positive values")
+        if kind == "triangular" and not p["low"] <= p["mode"] <= p["high"]:
+            raise StudyError(f"{where}.mode", "must lie within [low, high]")
+        return cls(kind, p)
+
+    def ppf(self, u):
+        """Inverse CDF on ``u`` in (0, 1) (numpy array)."""
+        import numpy as np
+        from scipy import stats
+
+        p, u = self.params, np.clip(np.asarray(u, dtype=float), 1e-12, 1 - 1e-12)
+        if self.type == "uniform":
+            return p["low"] + u * (p["high"] - p["low"])
+        if self.type == "loguniform":
+            return np.exp(math.log(p["low"]) + u * (math.log(p["high"]) - math.log(p["low"])))
+        if self.type == "normal":
+            return stats.norm.ppf(u, loc=p["mean"], scale=p["std"])
+        if self.type == "truncnormal":
+            a, b = (p["low"] - p["mean"]) / p["std"], (p["high"] - p["mean"]) / p["std"]
+            return stats.truncnorm.ppf(u, a, b, loc=p["mean"], scale=p["std"])
+        if self.type == "lognormal":
+            return stats.lognorm.ppf(u, p["sigma"], scale=p["median"])
+        c = (p["mode"] - p["low"]) / (p["high"] - p["low"])
+        return stats.triang.ppf(u, c, loc=p["low"], scale=p["high"] - p["low"])
+
+    def to_dict(self) -> dict:
+        return {"type": self.type, **self.params}
+
+
+@dataclass(frozen=True)
+class Factor:
+    """One varied parameter. Exactly one of ``levels`` (discrete values, any JSON scalar),
+    ``range`` ([low, high], with ``scale`` linear|log and, for full factorial, ``n_levels``)
+    or ``distribution`` (sampling designs only)."""
+
+    name: str
+    levels: tuple | None = None
+    range: tuple[float, float] | None = None
+    scale: str = "linear"
+    n_levels: int | None = None
+    distribution: Distribution | None = None
+    integer: bool = False  # set from the parameter schema: values are rounded
+
+    @property
+    def kind(self) -> str:
+        return "levels" if self.levels is not None else "range" if self.range is not None else "distribution"
+
+    @property
+    def numeric(self) -> bool:
+        return self.levels is None or all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in self.levels)
+
+    def factorial_levels(self, where: str) -> list:
+        if self.levels is not None:
+            return list(self.levels)
+        if self.range is not None:
+            if not self.n_levels:
+                raise StudyError(f"{where}.n_levels", "a full factorial needs levels, or a range with n_levels")
+            lo, hi = self.range
+            if self.n_levels == 1:
+                vals = [0.5 * (lo + hi)]
+            elif self.scale == "log":
+                vals = [math.exp(math.log(lo) + i * (math.log(hi) - math.log(lo)) / (self.n_levels - 1))
+                        for i in range(self.n_levels)]
+            else:
+                vals = [lo + i * (hi - lo) / (self.n_levels - 1) for i in range(self.n_levels)]
+            return [self._cast(v) for v in vals]
+        raise StudyError(f"{where}.distribution", "a full factorial needs levels or a range, not a distribution")
+
+    def from_unit(self, u) -> list:
+        """Map unit-hypercube coordinates ``u`` in [0, 1] to factor values (levels: equal-width bins)."""
+        import numpy as np
+
+        u = np.asarray(u, dtype=float)
+        if self.levels is not None:
+            k = len(self.levels)
+            idx = np.minimum((u * k).astype(int), k - 1)
+            return [self.levels[i] for i in idx]
+        if self.range is not None:
+            lo, hi = self.range
+            if self.scale == "log":
+                x = np.exp(math.log(lo) + u * (math.log(hi) - math.log(lo)))
+            else:
+                x = lo + u * (hi - lo)
+        else:
+            x = self.distribution.ppf(u)
+        return [self._cast(float(v)) for v in x]
+
+    def _cast(self, v: float):
+        return int(round(v)) if self.integer else float(v)
+
+    def bounds(self) -> tuple[float, float] | None:
+        if self.range is not None:
+            return self.range
+        if self.levels is not None and self.numeric:
+            return (min(self.levels), max(self.levels))
+        return None
+
+    def to_dict(self) -> dict:
+        d: dict[str, Any] = {"name": self.name}
+        if self.levels is not None:
+            d["levels"] = list(self.levels)
+        if self.range is not None:
+            d["range"] = list(self.range)
+            d["scale"] = self.scale
+            if self.n_levels:
+                d["n_levels"] = self.n_levels
+        if self.distribution is not None:
+            d["distribution"] = self.distribution.to_dict()
+        return d
+
+
+@dataclass(frozen=True)
+class Design:
+    type: str
+    samples: int | None = None  # LHS / monte_carlo: cases; sobol: base N (power of 2); morris: trajectories
+    second_order: bool = False  # sobol: also S2 (N(2D+2) cases instead of N(D+2))
+    num_levels: int = 4  # morris grid levels
+    optimization: str | None = None  # latin_hypercube: None | random-cd | lloyd
+    cases: tuple[dict, ...] = ()  # list: explicit {factor: value} cases
+
+    def to_dict(self) -> dict:
+        d: dict[str, Any] = {"type": self.type}
+        if self.type in ("latin_hypercube", "sobol", "morris", "monte_carlo"):
+            d["samples"] = self.samples
+        if self.type == "sobol":
+            d["second_order"] = self.second_order
+        if self.type == "morris":
+            d["num_levels"] = self.num_levels
+        if self.type == "latin_hypercube" and self.optimization:
+            d["optimization"] = self.optimization
+        if self.type == "list":
+            d["cases"] = [dict(c) for c in self.cases]
+        return d
+
+
+@dataclass(frozen=True)
+class Response:
+    """A scalar read from each case's result at a dotted ``path`` (e.g. ``statistics.distance_km.avg``)."""
+
+    name: str
+    path: str
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    factors: tuple[Factor, ...]
+    design: Design
+    responses: tuple[Response, ...]
+    base: dict = field(default_factory=dict)
+    seed: int = 0
+    case_seeds: str = "common"  # common: every case keeps base.seed (or the study seed); per_case: spawned
+    name: str = ""
+    description: str = ""
+    num_resamples: int = 100  # bootstrap resamples of the Sobol / Morris confidence intervals
+    conf_level: float = 0.95
+    max_in_flight: int = 16  # service: runs of this study queued or running at once
+
+    @property
+    def factor_names(self) -> list[str]:
+        return [f.name for f in self.factors]
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "description": self.description, "base": self.base,
+                "factors": [f.to_dict() for f in self.factors], "design": self.design.to_dict(),
+                "responses": [{"name": r.name, "path": r.path} for r in self.responses], "seed": self.seed,
+                "case_seeds": self.case_seeds, "max_in_flight": self.max_in_flight,
+                "analysis": {"num_resamples": self.num_resamples, "conf_level": self.conf_level}}
+
+
+def _schema_index() -> dict[str, dict]:
+    from ..params import parameter_schema
+
+    return {p["name"]: p for p in parameter_schema()}
+
+
+def _parse_factor(d: Any, where: str, schema: dict[str, dict] | None) -> Factor:
+    d = _keys(d, {"name", "levels", "range", "scale", "n_levels", "distribution"}, where)
+    name = d.get("name")
+    if not isinstance(name, str) or not name:
+        raise StudyError(f"{where}.name", "required: a dotted parameter name, e.g. rover.radius_m")
+    integer = False
+    if schema is not None:
+        if name not in schema or name == "seed":
+            raise StudyError(f"{where}.name", f"not a parameter: {name!r} (dotted names as in parameter_schema())")
+        typ = schema[name]["type"]
+        if typ.startswith("tuple"):
+            if "range" in d or "distribution" in d:
+                raise StudyError(f"{where}.name", f"{name} is a list parameter: give levels (lists), not a range")
+        integer = typ == "int"
+        if (schema[name].get("choices") or typ in ("bool", "str", "str | None")) and ("range" in d or "distribution" in d):
+            raise StudyError(f"{where}.name", f"{name} is not numeric: give levels")
+    given = [k for k in ("levels", "range", "distribution") if k in d]
+    if len(given) != 1:
+        raise StudyError(where, "give exactly one of levels, range, distribution")
+    levels = rng = dist = None
+    scale, n_levels = d.get("scale", "linear"), d.get("n_levels")
+    if scale not in ("linear", "log"):
+        raise StudyError(f"{where}.scale", "must be linear or log")
+    if n_levels is not None and (isinstance(n_levels, bool) or not isinstance(n_levels, int) or not 1 <= n_levels <= 1000):
+        raise StudyError(f"{where}.n_levels", "must be an integer in [1, 1000]")
+    if "levels" in d:
+        lv = d["levels"]
+        if not isinstance(lv, Sequence) or isinstance(lv, str) or not lv:
+            raise StudyError(f"{where}.levels", "expected a non-empty list")
+        for i, v in enumerate(lv):
+            if isinstance(v, float) and not math.isfinite(v):
+                raise StudyError(f"{where}.levels[{i}]", "must be finite")
+        levels = tuple(tuple(v) if isinstance(v, list) else v for v in lv)
+    elif "range" in d:
+        r = d["range"]
+        if not isinstance(r, Sequence) or isinstance(r, str) or len(r) != 2:
+            raise StudyError(f"{where}.range", "expected [low, high]")
+        lo, hi = _num(r[0], f"{where}.range[0]"), _num(r[1], f"{where}.range[1]")
+        if not lo < hi:
+            raise StudyError(f"{where}.range", f"low must be below high, got [{lo:g}, {hi:g}]")
+        if scale == "log" and lo <= 0:
+            raise StudyError(f"{where}.range", "a log scale needs low > 0")
+        rng = (lo, hi)
+    else:
+        dist = Distribution.parse(d["distribution"], f"{where}.distribution")
+    return Factor(name=name, levels=levels, range=rng, scale=scale, n_levels=n_levels, distribution=dist,
+                  integer=integer)
+
+
+def _parse_design(d: Any, factors: list[Factor], schema) -> Design:
+    if isinstance(d, str):
+        d = {"type": d}
+    d = _keys(d, {"type", "samples", "second_order", "num_levels", "optimization", "cases"}, "design")
+    kind = d.get("type")
+    if kind not in DESIGNS:
+        raise StudyError("design.type", f"must be one of {', '.join(DESIGNS)}; got {kind!r}")
+    samples = d.get("samples")
+    if samples is not None and (isinstance(samples, bool) or not isinstance(samples, int) or samples < 1):
+        raise StudyError("design.samples", "must be a positive integer")
+    if kind in ("latin_hypercube", "sobol", "morris", "monte_carlo") and samples is None:
+        raise StudyError("design.samples", f"required for a {kind} design")
+    if kind == "sobol" and samples & (samples - 1):
+        raise StudyError("design.samples", f"Saltelli/Sobol' base N must be a power of 2, got {samples}")
+    if kind == "morris" and samples < 2:
+        raise StudyError("design.samples", "Morris needs at least 2 trajectories")
+    second = d.get("second_order", False)
+    if not isinstance(second, bool):
+        raise StudyError("design.second_order", "expected true/false")
+    nl = d.get("num_levels", 4)
+    if isinstance(nl, bool) or not isinstance(nl, int) or not 2 <= nl <= 100 or nl % 2:
+        raise StudyError("design.num_levels", "must be an even integer in [2, 100]")
+    opt = d.get("optimization")
+    if opt not in (None, "random-cd", "lloyd"):
+        raise StudyError("design.optimization", "must be null, random-cd or lloyd")
+    cases: tuple = ()
+    if kind == "list":
+        raw = d.get("cases")
+        if not isinstance(raw, Sequence) or isinstance(raw, str) or not raw:
+            raise StudyError("design.cases", "a list design needs a non-empty list of {factor: value} cases")
+        names = {f.name for f in factors}
+        out = []
+        for i, c in enumerate(raw):
+            if not isinstance(c, Mapping) or not c:
+                raise StudyError(f"design.cases[{i}]", "expected a non-empty mapping {dotted parameter: value}")
+            for k in c:
+                if factors and k not in names:
+                    raise StudyError(f"design.cases[{i}].{k}", "not one of the study's factors")
+                if schema is not None and (k not in schema or k == "seed"):
+                    raise StudyError(f"design.cases[{i}].{k}", f"not a parameter: {k!r}")
+            out.append(dict(c))
+        cases = tuple(out)
+    elif "cases" in d:
+        raise StudyError("design.cases", "only for a list design")
+    return Design(type=kind, samples=samples, second_order=second, num_levels=nl, optimization=opt, cases=cases)
+
+
+def parse_spec(d: Mapping[str, Any], *, validate_parameters: bool = True) -> StudySpec:
+    """Validate a study mapping. ``validate_parameters``: factor names must be sim_core parameters
+    (off for test-only models such as the Ishigami function, whose inputs are ``x1``, ``x2``...)."""
+    d = _keys(d, _SPEC_KEYS, "")
+    schema = _schema_index() if validate_parameters else None
+    base = d.get("base") or {}
+    if not isinstance(base, Mapping):
+        raise StudyError("base", "expected a mapping of parameters")
+    raw_f = d.get("factors") or []
+    if not isinstance(raw_f, Sequence) or isinstance(raw_f, str):
+        raise StudyError("factors", "expected a list")
+    factors = [_parse_factor(f, f"factors[{i}]", schema) for i, f in enumerate(raw_f)]
+    seen: set[str] = set()
+    for i, f in enumerate(factors):
+        if f.name in seen:
+            raise StudyError(f"factors[{i}].name", f"{f.name} is listed twice")
+        seen.add(f.name)
+    design = _parse_design(d.get("design", {"type": "full_factorial"}), factors, schema)
+    if design.type == "list" and not factors:  # factors implied by the cases (levels = the values seen)
+        names: list[str] = []
+        for c in design.cases:
+            names += [k for k in c if k not in names]
+        factors = [Factor(name=n, levels=tuple(dict.fromkeys(_hashable(c[n]) for c in design.cases if n in c)),
+                          integer=bool(schema and schema[n]["type"] == "int")) for n in names]
+    if not factors:
+        raise StudyError("factors", "a study needs at least one factor")
+    if design.type == "full_factorial":
+        for i, f in enumerate(factors):
+            f.factorial_levels(f"factors[{i}]")  # raises for a distribution or a range without n_levels
+    raw_r = d.get("responses")
+    if isinstance(raw_r, (str, Mapping)):
+        raw_r = [raw_r]
+    if not isinstance(raw_r, Sequence) or not raw_r:
+        raise StudyError("responses", "list at least one response, e.g. statistics.distance_km.avg")
+    responses = []
+    for i, r in enumerate(raw_r):
+        if isinstance(r, str):
+            r = {"path": r}
+        r = _keys(r, {"name", "path"}, f"responses[{i}]")
+        path = r.get("path")
+        if not isinstance(path, str) or not path or path.startswith(".") or path.endswith("."):
+            raise StudyError(f"responses[{i}].path", "expected a dotted path into the run result, e.g. "
+                                                     "statistics.distance_km.avg")
+        name = r.get("name") or path
+        if not isinstance(name, str):
+            raise StudyError(f"responses[{i}].name", "expected a string")
+        responses.append(Response(name=name, path=path))
+    if len({r.name for r in responses}) != len(responses):
+        raise StudyError("responses", "response names must be unique")
+    seed = d.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+        raise StudyError("seed", "must be a non-negative integer")
+    case_seeds = d.get("case_seeds", "common")
+    if case_seeds not in ("common", "per_case"):
+        raise StudyError("case_seeds", "must be common or per_case")
+    an = _keys(d.get("analysis") or {}, {"num_resamples", "conf_level"}, "analysis")
+    nr = an.get("num_resamples", 100)
+    if isinstance(nr, bool) or not isinstance(nr, int) or not 10 <= nr <= 10_000:
+        raise StudyError("analysis.num_resamples", "must be an integer in [10, 10000]")
+    cl = an.get("conf_level", 0.95)
+    if isinstance(cl, bool) or not isinstance(cl, (int, float)) or not 0.5 <= cl < 1:
+        raise StudyError("analysis.conf_level", "must be in [0.5, 1)")
+    mif = d.get("max_in_flight", 16)
+    if isinstance(mif, bool) or not isinstance(mif, int) or not 1 <= mif <= 10_000:
+        raise StudyError("max_in_flight", "must be an integer in [1, 10000]")
+    for k in ("name", "description"):
+        if not isinstance(d.get(k, ""), str):
+            raise StudyError(k, "expected a string")
+    spec = StudySpec(factors=tuple(factors), design=design, responses=tuple(responses), base=dict(base), seed=seed,
+                     case_seeds=case_seeds, name=d.get("name", ""), description=d.get("description", ""),
+                     num_resamples=nr, conf_level=float(cl), max_in_flight=mif)
+    from .design import n_cases
+
+    n = n_cases(spec)
+    if n > MAX_CASES:
+        raise StudyError("design", f"{n} cases exceed the cap of {MAX_CASES}")
+    return spec
+
+
+def _hashable(v):
+    return tuple(_hashable(x) for x in v) if isinstance(v, list) else v

@@ -1,0 +1,128 @@
+"""Trade studies through the HTTP API on real Celery workers and Redis (fixtures of tests/conftest.py)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+
+import pytest
+
+BASE = {"mission": {"n_rovers": 3, "duration_sols": 1}, "seed": 1}
+FACTORIAL = {"name": "radius-mass", "base": BASE,
+             "factors": [{"name": "rover.radius_m", "levels": [2.5, 4.0]}, {"name": "rover.mass_kg", "levels": [10, 20]}],
+             "design": {"type": "full_factorial"},
+             "responses": ["statistics.distance_km.avg", {"name": "vmax", "path": "statistics.max_speed_ms.max"}],
+             "seed": 3}
+
+
+def _problem(resp, status):
+    assert resp.status_code == status, resp.text
+    assert resp.headers["content-type"].startswith("application/problem+json")
+    return resp.json()
+
+
+def _wait(client, location, timeout=90):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        s = client.get(location).json()
+        if s["status"] in ("succeeded", "failed", "canceled"):
+            return s
+        time.sleep(0.2)
+    raise TimeoutError(s)
+
+
+def _local(params):
+    from sim_core.studies import LocalSimulationModel
+
+    return LocalSimulationModel().evaluate(params)["statistics"]
+
+
+def test_study_end_to_end_on_workers(client, worker_settings):
+    r = client.post("/v1/studies", json=FACTORIAL)
+    assert r.status_code == 202, r.text
+    st = r.json()
+    assert r.headers["location"] == f"/v1/studies/{st['id']}"
+    assert st["progress"]["cases_total"] == 4 and st["design"]["n_cases"] == 4
+    _problem(client.get(f"/v1/studies/{st['id']}/result"), 409)
+    done = _wait(client, r.headers["location"])
+    assert done["status"] == "succeeded", done
+    assert done["progress"] == {"fraction": 1.0, "cases_total": 4, "cases_pending": 0, "cases_in_flight": 0,
+                                "cases_succeeded": 4, "cases_failed": 0, "cases_cached": 0}
+    res = client.get(f"/v1/studies/{st['id']}/result").json()
+    rows = res["table"]
+    assert [(x["factors"]["rover.radius_m"], x["factors"]["rover.mass_kg"]) for x in rows] == [
+        (2.5, 10), (2.5, 20), (4.0, 10), (4.0, 20)]
+    assert all(x["status"] == "succeeded" and x["seed"] == 1 for x in rows)
+    # the responses are the runs' statistics, equal to a single-process simulation of the case
+    expect = _local({**BASE, "rover": {"radius_m": 4.0, "mass_kg": 10}})
+    assert rows[2]["responses"] == {"statistics.distance_km.avg": expect["distance_km"]["avg"],
+                                    "vmax": expect["max_speed_ms"]["max"]}
+    run = client.get(f"/v1/runs/{rows[2]['run_id']}/result").json()
+    assert run["parameters"]["rover"]["radius_m"] == 4.0 and run["parameters"]["mission"]["n_rovers"] == 3
+    # bigger and lighter rovers roll farther: the main effects say so
+    eff = res["effects"]["statistics.distance_km.avg"]
+    assert eff["rover.radius_m"]["swing"] > 0 and eff["rover.mass_kg"]["swing"] < 0
+    assert res["sobol"] is None and res["morris"] is None and res["failed_cases"] == []
+    text = client.get(f"/v1/studies/{st['id']}/result", params={"format": "csv"})
+    assert text.headers["content-type"].startswith("text/csv")
+    table = list(csv.DictReader(io.StringIO(text.text)))
+    assert len(table) == 4 and float(table[2]["vmax"]) == expect["max_speed_ms"]["max"]
+    art = client.get(res["artifacts"]["table.csv"])
+    assert art.status_code == 200 and art.text == text.text
+    for name in ("sensitivity.png", "tornado.png", "scatter.png"):
+        png = client.get(res["artifacts"][name])
+        assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n", name
+
+    # second study: two cases identical to the first study's (run cache), one out of bounds, one new
+    second = {"base": BASE, "factors": [{"name": "rover.radius_m", "levels": [2.5]}, {"name": "rover.mass_kg", "levels": [10]}],
+              "design": {"type": "list", "cases": [{"rover.radius_m": 2.5, "rover.mass_kg": 10},
+                                                   {"rover.radius_m": 500.0, "rover.mass_kg": 10},
+                                                   {"rover.radius_m": 4.0, "rover.mass_kg": 20},
+                                                   {"rover.radius_m": 3.0, "rover.mass_kg": 15}]},
+              "responses": ["statistics.distance_km.avg"]}
+    r2 = client.post("/v1/studies", json=second)
+    assert r2.status_code == 202, r2.text
+    done2 = _wait(client, r2.headers["location"])
+    assert done2["status"] == "succeeded", done2  # a failed case does not abort the study
+    p = done2["progress"]
+    assert (p["cases_succeeded"], p["cases_failed"], p["cases_cached"]) == (3, 1, 2)
+    res2 = client.get(f"/v1/studies/{done2['id']}/result").json()
+    t2 = res2["table"]
+    assert t2[0]["run_id"] == rows[0]["run_id"] and t2[0]["deduplicated"]
+    assert t2[2]["run_id"] == rows[3]["run_id"] and t2[2]["deduplicated"]
+    assert t2[0]["responses"] == {"statistics.distance_km.avg": rows[0]["responses"]["statistics.distance_km.avg"]}
+    assert not t2[3]["deduplicated"] and t2[3]["status"] == "succeeded"
+    fail = res2["failed_cases"]
+    assert [f["case"] for f in fail] == [1] and t2[1]["status"] == "failed" and t2[1]["run_id"] is None
+    assert fail[0]["error"]["status"] == 422 and "rover.radius_m" in [e["field"] for e in fail[0]["error"]["errors"]]
+    listing = client.get("/v1/studies", params={"limit": 2}).json()
+    assert [i["id"] for i in listing["items"]] == [done2["id"], st["id"]]
+
+
+def test_study_validation_and_errors(api, api_settings):
+    p = _problem(api.post("/v1/studies", json={**FACTORIAL, "factors": [{"name": "rover.colour", "levels": [1]}]}), 422)
+    assert p["errors"][0]["field"] == "factors[0].name"
+    p = _problem(api.post("/v1/studies", json={**FACTORIAL, "design": {"type": "sobol", "samples": 100}}), 422)
+    assert p["errors"][0]["field"] == "design.samples"
+    p = _problem(api.post("/v1/studies", json={**FACTORIAL, "base": {"rover": {"mass_kg": -1}}}), 422)
+    assert any(e["field"].endswith("rover.mass_kg") for e in p["errors"])
+    _problem(api.post("/v1/studies", json={**FACTORIAL, "design": {"type": "nope"}}), 422)
+    _problem(api.get("/v1/studies/" + "0" * 32), 404)
+    _problem(api.get("/v1/studies/" + "0" * 32 + "/result"), 404)
+    _problem(api.get("/v1/studies/" + "0" * 32 + "/artifacts/table.csv"), 404)
+    # no worker consumes this queue: the study stays queued; DELETE cancels it
+    r = api.post("/v1/studies", json=FACTORIAL)
+    assert r.status_code == 202 and r.json()["status"] == "queued"
+    _problem(api.get(r.headers["location"] + "/result"), 409)
+    d = api.delete(r.headers["location"])
+    assert d.status_code == 202 and d.json()["status"] == "canceled"
+    assert api.delete(r.headers["location"]).status_code == 200
+
+
+def test_study_api_key(api_settings):
+    from conftest import make_client
+
+    with make_client(api_settings, api_key="k") as c:
+        _problem(c.post("/v1/studies", json=FACTORIAL), 401)
+        assert c.post("/v1/studies", json=FACTORIAL, headers={"X-API-Key": "k"}).status_code == 202
