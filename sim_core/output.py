@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike
 __all__ = [
     "DEFAULT_TIME_EPOCH",
     "plot_track_map",
+    "plot_coverage_map",
     "split_track_segments",
     "write_json",
     "write_trajectories_netcdf",
@@ -338,6 +339,46 @@ def plot_track_map(
         ax.scatter(e[:, 0], e[:, 1], s=22, marker="x", c="red", linewidths=1.2, label="end",
                    zorder=3, clip_on=False)
         ax.legend(loc="lower left", fontsize="small", framealpha=0.8)
+    ax.set(xlim=(0, 360), ylim=(-90, 90), xticks=np.arange(0, 361, 30), yticks=np.arange(-90, 91, 30),
+           xlabel="East longitude [deg]", ylabel="Latitude [deg]", title=title, aspect="equal")
+    with _atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+
+
+def plot_coverage_map(
+    path: str | os.PathLike[str],
+    *,
+    first_visit_sol: ArrayLike,
+    lat_edges_deg: ArrayLike,
+    lon_edges_deg: ArrayLike,
+    title: str = "",
+    dpi: int = 120,
+) -> None:
+    """Draw the swarm's coverage as a PNG map, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target PNG file.
+    first_visit_sol : array_like, shape (n_lat, n_lon)
+        Sol of the first visit of each cell [sol], NaN where never covered; rows south to north.
+    lat_edges_deg, lon_edges_deg : array_like
+        Cell edges [deg N], [deg E] (n_lat + 1, n_lon + 1).
+    title : str
+        Figure title.
+    dpi : int
+        Output resolution [dots per inch].
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    v = np.ma.masked_invalid(np.asarray(first_visit_sol, dtype=np.float64))
+    fig = Figure(figsize=(12, 6.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.set_facecolor("0.92")
+    mesh = ax.pcolormesh(np.asarray(lon_edges_deg), np.asarray(lat_edges_deg), v, cmap="viridis", shading="flat")
+    fig.colorbar(mesh, ax=ax, shrink=0.8, pad=0.01).set_label("First visit [sol]")
     ax.set(xlim=(0, 360), ylim=(-90, 90), xticks=np.arange(0, 361, 30), yticks=np.arange(-90, 91, 30),
            xlabel="East longitude [deg]", ylabel="Latitude [deg]", title=title, aspect="equal")
     with _atomic_path(path) as tmp:

@@ -17,7 +17,10 @@ __all__ = ["save_products", "PRODUCT_FILES"]
 
 MAP_MAX_TRACKS = 1000
 
-PRODUCT_FILES = {"stats": "stats.json", "trajectories": "trajectories.nc", "map": "map.png"}
+PRODUCT_FILES = {"stats": "stats.json", "trajectories": "trajectories.nc", "map": "map.png",
+                 "coverage": "coverage.png"}
+#: cell size of the coverage raster [deg] (footprints are ~10 km, 0.17 deg)
+COVERAGE_RASTER_DEG = 0.2
 
 
 def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None,
@@ -71,4 +74,34 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
                    lon_deg=result.track_lon_deg[shown],
                    title=f"{p.mission.n_rovers} rovers, {p.mission.lifetime.model} lifetime "
                          f"{p.mission.lifetime.mean_sols:g} sols, seed {p.seed}{note}")
+    if p.metrics.enabled and p.metrics.coverage.enabled:
+        _coverage_png(result, paths["coverage"])
+    else:
+        paths.pop("coverage")
     return paths
+
+
+def _coverage_png(result, path: str) -> None:
+    """Raster the HEALPix coverage (first-visit sol per covered pixel) onto a lat/lon grid."""
+    import healpy as hp
+
+    from .constants import SOL_S
+    from .metrics.coverage import coverage_partial
+    from .output import plot_coverage_map
+
+    cfg = result.params.metrics.coverage
+    part = coverage_partial(result, cfg)
+    lat_e = np.arange(-90.0, 90.0 + 1e-9, COVERAGE_RASTER_DEG)
+    lon_e = np.arange(0.0, 360.0 + 1e-9, COVERAGE_RASTER_DEG)
+    lat_c, lon_c = 0.5 * (lat_e[1:] + lat_e[:-1]), 0.5 * (lon_e[1:] + lon_e[:-1])
+    pix = hp.ang2pix(part.nside, np.broadcast_to(lon_c, (lat_c.size, lon_c.size)),
+                     np.broadcast_to(lat_c[:, None], (lat_c.size, lon_c.size)), lonlat=True)
+    first = np.full(pix.shape, np.nan)
+    if part.pix.size:
+        k = np.clip(np.searchsorted(part.pix, pix), 0, part.pix.size - 1)
+        ok = part.pix[k] == pix
+        first[ok] = part.t_first[k[ok]] / SOL_S
+    frac = part.pix.size / part.npix
+    plot_coverage_map(path, first_visit_sol=first, lat_edges_deg=lat_e, lon_edges_deg=lon_e,
+                      title=f"Swarm coverage: {100 * frac:.3f} % of Mars, footprint radius "
+                            f"{cfg.footprint_radius_km:g} km, HEALPix nside {part.nside}")

@@ -35,6 +35,8 @@ def test_simulate_writes_products(tmp_path):
     assert float(ds["distance_km"].mean()) == pytest.approx(stats["statistics"]["distance_km"]["avg"], rel=1e-6)
     ds.close()
     assert (out / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "coverage.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert stats["metrics"]["coverage"]["global_fraction"] > 0
 
 
 @pytest.mark.parametrize("content,field", [

@@ -56,7 +56,7 @@ def test_submit_progress_result_equals_single_process(client, worker_settings, t
     assert out["statistics"] == stats  # chunked on several workers == one process, exactly
     assert out["parameters"]["seed"] == 2024 and out["parameters"]["mission"]["n_rovers"] == 14
     assert out["provenance"]["terrain_sha256"] == single.provenance["terrain_sha256"]
-    assert set(out["artifacts"]) == {"trajectories", "map"}
+    assert set(out["artifacts"]) == {"trajectories", "map", "coverage"}
 
     import xarray as xr
 
@@ -69,6 +69,8 @@ def test_submit_progress_result_equals_single_process(client, worker_settings, t
     np.testing.assert_array_equal(lat, single.track_lat_deg)  # tracks merged from the chunk files
     png = client.get(out["artifacts"]["map"])
     assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n"
+    cov = client.get(out["artifacts"]["coverage"])
+    assert cov.status_code == 200 and cov.content[:8] == b"\x89PNG\r\n\x1a\n"
 
     # dedup after completion: the same parameters return the finished run, nothing recomputed
     again = client.post("/v1/runs", json=body)
