@@ -27,6 +27,7 @@ __all__ = [
     "DEFAULT_TIME_EPOCH",
     "plot_track_map",
     "plot_coverage_map",
+    "plot_metrics_panels",
     "split_track_segments",
     "write_json",
     "write_trajectories_netcdf",
@@ -381,5 +382,52 @@ def plot_coverage_map(
     fig.colorbar(mesh, ax=ax, shrink=0.8, pad=0.01).set_label("First visit [sol]")
     ax.set(xlim=(0, 360), ylim=(-90, 90), xticks=np.arange(0, 361, 30), yticks=np.arange(-90, 91, 30),
            xlabel="East longitude [deg]", ylabel="Latitude [deg]", title=title, aspect="equal")
+    with _atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+
+
+def plot_metrics_panels(
+    path: str | os.PathLike[str],
+    *,
+    distance_km: ArrayLike,
+    coverage_time_sols: ArrayLike | None = None,
+    coverage_fraction: ArrayLike | None = None,
+    power_sol: ArrayLike | None = None,
+    power_mean_margin_wh: ArrayLike | None = None,
+    power_min_margin_wh: ArrayLike | None = None,
+    title: str = "",
+    dpi: int = 110,
+) -> None:
+    """Three labelled panels as one PNG, atomically: distance CDF [km], coverage versus time
+    [% of Mars], and energy margin per sol [Wh] (swarm mean and worst rover). Panels whose data
+    are ``None`` say so instead of plotting."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(15, 4.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    a1, a2, a3 = fig.subplots(1, 3)
+    d = np.sort(np.asarray(distance_km, dtype=float))
+    if d.size:
+        a1.step(d, np.arange(1, d.size + 1) / d.size, where="post")
+    a1.set(xlabel="Distance travelled [km]", ylabel="Fraction of rovers [-]", title="Distance CDF", ylim=(0, 1.02))
+    if coverage_time_sols is not None and coverage_fraction is not None:
+        a2.plot(np.asarray(coverage_time_sols), 100 * np.asarray(coverage_fraction, dtype=float))
+    else:
+        a2.text(0.5, 0.5, "coverage not computed", ha="center", va="center", transform=a2.transAxes)
+    a2.set(xlabel="Time since start [sol]", ylabel="Area covered [% of Mars]", title="Coverage versus time")
+    if power_sol is not None and power_mean_margin_wh is not None:
+        a3.plot(np.asarray(power_sol), np.asarray(power_mean_margin_wh, dtype=float), label="swarm mean")
+        if power_min_margin_wh is not None:
+            a3.plot(np.asarray(power_sol), np.asarray(power_min_margin_wh, dtype=float), label="worst rover")
+        a3.axhline(0.0, color="k", linewidth=0.8)
+        a3.legend(fontsize="small")
+    else:
+        a3.text(0.5, 0.5, "power budget not computed", ha="center", va="center", transform=a3.transAxes)
+    a3.set(xlabel="Sol [-]", ylabel="Energy margin [Wh/sol]", title="Power margin per sol")
+    for ax in (a1, a2, a3):
+        ax.grid(True, alpha=0.3)
+    if title:
+        fig.suptitle(title)
     with _atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)

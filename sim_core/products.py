@@ -18,7 +18,7 @@ __all__ = ["save_products", "PRODUCT_FILES"]
 MAP_MAX_TRACKS = 1000
 
 PRODUCT_FILES = {"stats": "stats.json", "trajectories": "trajectories.nc", "map": "map.png",
-                 "coverage": "coverage.png"}
+                 "coverage": "coverage.png", "plots": "plots.png"}
 #: cell size of the coverage raster [deg] (footprints are ~10 km, 0.17 deg)
 COVERAGE_RASTER_DEG = 0.2
 
@@ -78,7 +78,28 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
         _coverage_png(result, paths["coverage"])
     else:
         paths.pop("coverage")
+    _plots_png(result, metrics or {}, paths["plots"])
     return paths
+
+
+def _plots_png(result, metrics: dict, path: str) -> None:
+    from .output import plot_metrics_panels
+
+    vt = (metrics.get("coverage") or {}).get("vs_time") or {}
+    by_sol = (metrics.get("power") or {}).get("by_sol") or {}
+    sol = mean = worst = None
+    if by_sol.get("sol"):
+        # sols that only a few rovers finish (partial first/last local sols) would dominate the scale
+        n = np.asarray(by_sol["n"], dtype=float)
+        keep = n >= 0.5 * n.max()
+        sol = np.asarray(by_sol["sol"])[keep]
+        mean = np.asarray(by_sol["mean_margin_wh"], dtype=float)[keep]
+        worst = np.asarray(by_sol["min_margin_wh"], dtype=float)[keep]
+    p = result.params
+    plot_metrics_panels(path, distance_km=result.distance_m / 1e3,
+                        coverage_time_sols=vt.get("time_sols"), coverage_fraction=vt.get("global_fraction"),
+                        power_sol=sol, power_mean_margin_wh=mean, power_min_margin_wh=worst,
+                        title=f"{p.mission.n_rovers} rovers, seed {p.seed}")
 
 
 def _coverage_png(result, path: str) -> None:

@@ -36,6 +36,7 @@ def test_simulate_writes_products(tmp_path):
     ds.close()
     assert (out / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "coverage.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "plots.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert stats["metrics"]["coverage"]["global_fraction"] > 0
 
 

@@ -56,7 +56,7 @@ def test_submit_progress_result_equals_single_process(client, worker_settings, t
     assert out["statistics"] == stats  # chunked on several workers == one process, exactly
     assert out["parameters"]["seed"] == 2024 and out["parameters"]["mission"]["n_rovers"] == 14
     assert out["provenance"]["terrain_sha256"] == single.provenance["terrain_sha256"]
-    assert set(out["artifacts"]) == {"trajectories", "map", "coverage"}
+    assert set(out["artifacts"]) == {"trajectories", "map", "coverage", "plots"}
 
     import xarray as xr
 

@@ -28,7 +28,7 @@ router = APIRouter(prefix="/runs", tags=["runs"])
 
 RunId = Annotated[str, PathParam(pattern=r"^[0-9a-f]{32}$", description="run id (32 hex digits)")]
 ARTIFACTS = {"trajectories": ("trajectories.nc", "application/x-netcdf"), "map": ("map.png", "image/png"),
-             "coverage": ("coverage.png", "image/png")}
+             "coverage": ("coverage.png", "image/png"), "plots": ("plots.png", "image/png")}
 
 
 def _ts(x: float | None) -> datetime | None:
@@ -246,11 +246,11 @@ def get_result(request: Request, run_id: RunId, st: StoreDep, _owner: OwnerDep):
             "finished_at": _ts(rec.get("finished_at"))}
 
 
-@router.get("/{run_id}/artifacts/{name}", summary="Download a product: trajectories (netCDF), map or coverage (PNG)",
+@router.get("/{run_id}/artifacts/{name}", summary="Download a product: trajectories (netCDF), map, coverage or plots (PNG)",
             response_class=FileResponse,
             responses={200: {"content": {"application/x-netcdf": {}, "image/png": {}}, "description": "the file"},
                        **problem_responses(401, 404, 409, 422)})
-def get_artifact(request: Request, run_id: RunId, name: Annotated[str, PathParam(pattern="^(trajectories|map|coverage)$")],
+def get_artifact(request: Request, run_id: RunId, name: Annotated[str, PathParam(pattern="^(trajectories|map|coverage|plots)$")],
                  st: StoreDep, settings: SettingsDep, _owner: OwnerDep):
     rec = st.get(run_id)
     if rec is None:
