@@ -14,6 +14,7 @@ from .api.main import api_router
 from .api.problems import BodySizeLimit, install_problem_handlers
 from .api.routes import health
 from .core.config import Settings, get_settings
+from .dashboard import router as dashboard_router
 from .store import RunStore
 
 __all__ = ["create_app", "app"]
@@ -64,6 +65,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_problem_handlers(app)
     app.include_router(health.router)
     app.include_router(api_router, prefix=settings.api_v1_str)
+    app.include_router(dashboard_router)  # /ui: the concurrent-engineering dashboard
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     return app
 

@@ -128,33 +128,52 @@ def run_row(st: RunStore, rec: dict) -> dict[str, Any]:
             "error": (rec.get("error") or {}).get("title") if rec.get("error") else None}
 
 
+def studies(st: RunStore, limit: int = 50) -> tuple[list[dict], dict[str, list[str]]]:
+    """Newest studies (``service.studies``) with case counts, and run id -> ids of the studies using it."""
+    try:
+        from ..studies import StudyStore
+    except ImportError:  # a deployment without trade studies
+        return [], {}
+    ss = StudyStore(st.r, st.p, st.ttl)
+    out, runs = [], {}
+    for sid in st.r.zrevrange(f"{st.p}:studies", 0, limit - 1):
+        rec = ss.get(sid)
+        if rec is None:
+            continue
+        counts: dict[str, int] = {}
+        for c in ss.cases(sid).values():
+            counts[c.get("status", "?")] = counts.get(c.get("status", "?"), 0) + 1
+            if c.get("run_id"):
+                runs.setdefault(c["run_id"], []).append(sid)
+        out.append({"id": sid, "short": sid[:8], "status": rec["status"], "owner": rec.get("owner"),
+                    "n_cases": rec.get("n_cases"), "statuses": counts, "created": ts(rec.get("created_at"))})
+    return out, runs
+
+
 def list_rows(st: RunStore, *, owner: str | None = None, label: str | None = None, study: str | None = None,
               status: str | None = None, limit: int = 200) -> tuple[list[dict], dict[str, Any]]:
     """Newest runs first, filtered; plus the facets (owners, labels, studies) for the filter menus."""
     ids, _total = st.list(0, limit)
-    rows, facets = [], {"owners": set(), "labels": set(), "studies": {}}
+    study_list, run_studies = studies(st)
+    rows, facets = [], {"owners": set(), "labels": set()}
     for run_id in ids:
         rec = st.get(run_id)
         if rec is None:
             continue
-        labs, stu = labels_of(rec), study_of(rec)
+        labs = labels_of(rec)
+        stu = sorted(set(run_studies.get(run_id, [])) | ({study_of(rec)} if study_of(rec) else set()))
         facets["owners"].add(rec.get("owner", "?"))
         facets["labels"].update(labs)
-        if stu:
-            s = facets["studies"].setdefault(stu, {"id": stu, "runs": 0, "statuses": {}})
-            s["runs"] += 1
-            s["statuses"][rec["status"]] = s["statuses"].get(rec["status"], 0) + 1
         if owner and rec.get("owner") != owner:
             continue
         if label and not _label_match(labs, label):
             continue
-        if study and stu != study:
+        if study and not any(s == study or s.startswith(study) for s in stu):
             continue
         if status and rec["status"] != status:
             continue
-        rows.append(run_row(st, rec))
-    return rows, {"owners": sorted(facets["owners"]), "labels": sorted(facets["labels"]),
-                  "studies": sorted(facets["studies"].values(), key=lambda s: s["id"])}
+        rows.append({**run_row(st, rec), "studies": stu})
+    return rows, {"owners": sorted(facets["owners"]), "labels": sorted(facets["labels"]), "studies": study_list}
 
 
 # ---------------------------------------------------------------- provenance
@@ -266,10 +285,13 @@ def param_fields(values: dict[str, Any] | None = None) -> list[dict[str, Any]]:
         else:
             kind = "str"
         bounds = [f"{w} {f[k]}" for k, w in (("gt", ">"), ("ge", "≥"), ("lt", "<"), ("le", "≤")) if f.get(k) is not None]
-        text = json.dumps(v) if kind == "json" else ("" if v is None else (str(v).lower() if kind == "bool" else str(v)))
+        if kind in ("json", "choice"):
+            text = json.dumps(v)  # choices keep their JSON type (metrics.coverage.nside is an int)
+        else:
+            text = "" if v is None else (str(v).lower() if kind == "bool" else str(v))
         out.append({"name": f["name"], "section": f["name"].split(".")[0] if "." in f["name"] else "run",
                     "kind": kind, "value": v, "text": text, "nullable": "None" in t,
-                    "choices": [str(c) for c in f.get("choices") or ()], "unit": f.get("unit") or "",
+                    "choices": [{"json": json.dumps(c), "label": str(c)} for c in f.get("choices") or ()], "unit": f.get("unit") or "",
                     "doc": f.get("doc") or "", "bounds": ", ".join(bounds), "default": f["default"],
                     "changed": v != f["default"] and not (isinstance(v, list) and list(map(list, f["default"] or ())) == v)})
     return out
@@ -347,7 +369,7 @@ def compare(recs: list[dict]) -> dict[str, Any]:
     params = []
     for n in names:
         vals = [fl.get(n) for fl in flats]
-        params.append({"name": n, "values": vals, "differs": any(json.dumps(v) != json.dumps(vals[0]) for v in vals)})
+        params.append({"name": n, "vals": vals, "differs": any(json.dumps(v) != json.dumps(vals[0]) for v in vals)})
     params.sort(key=lambda r: not r["differs"])  # differing parameters first
 
     def table(per_run: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -386,7 +408,7 @@ def compare(recs: list[dict]) -> dict[str, Any]:
     pkeys: list[str] = []
     for p in provs:
         pkeys += [k for k in p if k not in pkeys]
-    prov_rows = [{"name": k, "values": [p.get(k) for p in provs],
+    prov_rows = [{"name": k, "vals": [p.get(k) for p in provs],
                   "differs": len({json.dumps(p.get(k)) for p in provs}) > 1} for k in pkeys]
     return {"params": params, "n_differ": sum(p["differs"] for p in params),
             "statistics": table([stats_of(r) for r in recs]), "metrics": table([metrics_of(r) for r in recs]),
