@@ -64,7 +64,15 @@ def _model_for(cls: type, name: str) -> type[BaseModel]:
 
 #: POST /v1/runs body: the nested parameter dict of ``sim_core.params.to_dict``; omitted fields
 #: take the paper's Table 9 defaults.
-RunRequest: type[BaseModel] = _model_for(SimulationParams, "RunParameters")
+_LabelKey = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
+_LabelValue = Annotated[str, Field(max_length=256)]
+#: free-form labels on a run (team, design variant, session ...): stored with the run record,
+#: not simulation parameters, so they are outside the canonical parameters and the dedup key
+RunRequest: type[BaseModel] = create_model(
+    "RunRequest", __base__=_model_for(SimulationParams, "RunParameters"),
+    labels=(dict[_LabelKey, _LabelValue] | None,
+            Field(default=None, max_length=32, description="labels of the run, e.g. {\"variant\": \"B\"} "
+                                                          "(not simulation parameters; not part of the dedup key)")))
 
 
 class FieldError(BaseModel):
@@ -108,6 +116,8 @@ class RunStatus(BaseModel):
     target_status: Literal["succeeded", "canceled"] = Field(description="where the run is heading (canceled after DELETE)")
     cancel_requested: bool
     deduplicated: bool = Field(False, description="POST only: an identical earlier run was returned")
+    owner: str | None = Field(None, description="name of the API key that submitted the run (team keys) or a key hash")
+    labels: dict[str, str] = Field(default_factory=dict, description="labels given at submission")
     progress: Progress
     eta_seconds: float | None = Field(None, description="estimated time to completion [s]; null until measurable")
     partial: dict[str, Interval] = Field(default_factory=dict, description="statistics from the chunks finished so far (units as in the result)")

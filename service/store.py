@@ -81,13 +81,13 @@ class RunStore:
 
     # ------------------------------------------------------------------ create / read
     def create(self, *, owner: str, params: dict, chunks: list[tuple[int, int]], dedup_key: str,
-               rover_sols_total: float, run_id: str | None = None) -> str:
+               rover_sols_total: float, run_id: str | None = None, labels: dict | None = None) -> str:
         run_id = run_id or uuid.uuid4().hex
         now = time.time()
         rec = {"id": run_id, "owner": owner, "status": "queued", "target_status": "succeeded",
                "params": json.dumps(params, sort_keys=True), "chunks": json.dumps([list(c) for c in chunks]),
                "dedup_key": dedup_key, "rover_sols_total": repr(float(rover_sols_total)),
-               "created_at": repr(now), "updated_at": repr(now)}
+               "created_at": repr(now), "updated_at": repr(now), "labels": json.dumps(labels or {}, sort_keys=True)}
         pipe = self.r.pipeline()
         pipe.hset(self.run_key(run_id), mapping=rec)
         pipe.expire(self.run_key(run_id), self.ttl)
@@ -101,7 +101,7 @@ class RunStore:
         if not raw:
             return None
         rec: dict[str, Any] = dict(raw)
-        for f in ("params", "chunks", "error", "result"):
+        for f in ("params", "chunks", "error", "result", "labels"):
             if f in rec:
                 rec[f] = json.loads(rec[f])
         for f in ("created_at", "updated_at", "started_at", "finished_at", "rover_sols_total"):

@@ -155,8 +155,15 @@ def aggregate(self, run_id: str) -> str:
         terrain, climate = build_environment(params.environment, params.rover.radius_m)
         metrics = sa.mission_metrics(merged, climate)  # once: stats.json and the result share it
         save_products(merged, d, terrain=terrain, climate=climate, metrics=metrics or None)
+        # enough to reproduce the run exactly: code, data identities, chunking, who ran what
+        provenance = {**merged.provenance, "code_commit": sa.code_commit(),
+                      "climate_sha256": climate.checksum(), "data_version": sa.data_version(params.environment),
+                      "seed": params.seed, "chunks": rec["chunks"],
+                      "workers": sorted({str(payloads[i].get("worker")) for i in range(n_chunks)}),
+                      "chunk_wall_time_s": [payloads[i].get("wall_time_s") for i in range(n_chunks)],
+                      "aggregated_by": self.request.hostname}
         result = {"statistics": swarm_statistics(merged), "metrics": metrics,
-                  "provenance": merged.provenance, "wall_time_s": merged.wall_time_s,
+                  "provenance": provenance, "wall_time_s": merged.wall_time_s,
                   "rover_steps": merged.rover_steps,
                   "artifacts": {"trajectories": PRODUCT_FILES["trajectories"], "map": PRODUCT_FILES["map"]}}
         st.r.hincrby(st.run_key(run_id), "aggregations", 1)

@@ -171,3 +171,16 @@ def test_readyz_503_when_redis_is_down(api_settings):
         assert c.get("/healthz").status_code == 200
         p = _is_problem(c.get("/readyz"), 503)
         assert "redis" in p["detail"]
+
+
+def test_labels_are_stored_and_outside_the_dedup_key(api):
+    client = api
+    body = {"mission": {"n_rovers": 2, "duration_sols": 1}, "seed": 4242, "labels": {"variant": "B", "team": "power"}}
+    r = client.post("/v1/runs", json=body)
+    assert r.status_code == 202, r.text
+    st = client.get(r.headers["Location"]).json()
+    assert st["labels"] == {"variant": "B", "team": "power"}
+    again = client.post("/v1/runs", json={**body, "labels": {"variant": "C"}})
+    assert again.json()["id"] == r.json()["id"] and again.json()["deduplicated"]  # labels are not parameters
+    bad = client.post("/v1/runs", json={**body, "labels": {"bad key!": "x"}})
+    assert bad.status_code == 422 and bad.headers["content-type"].startswith("application/problem+json")

@@ -56,6 +56,9 @@ def test_submit_progress_result_equals_single_process(client, worker_settings, t
     assert out["statistics"] == stats  # chunked on several workers == one process, exactly
     assert out["parameters"]["seed"] == 2024 and out["parameters"]["mission"]["n_rovers"] == 14
     assert out["provenance"]["terrain_sha256"] == single.provenance["terrain_sha256"]
+    prov = out["provenance"]
+    assert prov["seed"] == 2024 and len(prov["chunks"]) == len(prov["chunk_wall_time_s"]) > 1
+    assert prov["workers"] and prov["code_commit"] and len(prov["climate_sha256"]) == 64
     assert set(out["artifacts"]) == {"trajectories", "map", "coverage", "plots"}
 
     import xarray as xr

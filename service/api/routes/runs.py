@@ -67,6 +67,7 @@ def status_body(request: Request, st: RunStore, rec: dict, *, partial: bool = Tr
     return {
         "id": run_id, "status": rec["status"], "target_status": rec.get("target_status", "succeeded"),
         "cancel_requested": rec["cancel_requested"], "deduplicated": deduplicated,
+        "owner": rec.get("owner"), "labels": rec.get("labels") or {},
         "progress": {"fraction": fraction, "chunks_done": chunks_done, "chunks_total": len(chunks),
                      "rovers_done": min(rovers_done, n), "rovers_total": n,
                      "rover_sols_done": sum(p.get("rover_sols_done", 0.0) for p in prog.values()),
@@ -107,8 +108,10 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
     version return the existing run (``deduplicated: true``) unless it failed or was canceled."""
     from sim_core.params import ParameterError
 
+    raw = body.model_dump(mode="json")
+    labels = raw.pop("labels", None) or {}
     try:
-        params, canon = sa.canonical(body.model_dump(mode="json"))
+        params, canon = sa.canonical(raw)
     except ParameterError as exc:
         raise ProblemException(422, f"{exc.field}: {exc.message}", kind="invalid-parameters", title="Invalid parameters",
                                errors=[{"field": exc.field, "message": exc.message}]) from None
@@ -150,7 +153,8 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
                                kind="too-many-runs", title="Too many active runs",
                                headers={"Retry-After": str(10 * settings.retry_after_s)})
     chunks = sa.plan_chunks(params.mission.n_rovers, settings.chunk_rovers, settings.max_chunks)
-    st.create(owner=owner, params=canon, chunks=chunks, dedup_key=dkey, rover_sols_total=rover_sols, run_id=run_id)
+    st.create(owner=owner, params=canon, chunks=chunks, dedup_key=dkey, rover_sols_total=rover_sols, run_id=run_id,
+              labels=labels)
     holder = st.claim_dedup(dkey, run_id)
     if holder is not None and holder != run_id:
         other = _live_run(st, holder)
