@@ -173,7 +173,8 @@ def _control_vectors(params: SimulationParams) -> tuple[np.ndarray, np.ndarray]:
     vp[K.V_A_DAY] = math.exp(-every * dt / SOL_S)
     vp[K.V_FRAC_DAY] = va.day_to_day_fraction
     vp[K.V_EVERY] = every
-    vp[K.V_SEED] = params.seed % (2**62)  # the kernel's counter key
+    # the kernel's counter key rides in a float64 vector: fold the 63-bit seed into 52 exact bits
+    vp[K.V_SEED] = float((params.seed ^ (params.seed >> 52)) & ((1 << 52) - 1))
     return gp, vp
 
 

@@ -317,7 +317,8 @@ def _coerce(value: Any, default: Any, hint: str, path: str):
             raise ParameterError(path, f"expected true/false, got {value!r}")
         return value
     if isinstance(default, int) and "float" not in str(hint):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
+        # exact for big ints (seeds up to 2**63): never round-trip an int through float
+        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
             raise ParameterError(path, f"expected an integer, got {value!r}")
         return int(value)
     if isinstance(default, float) or "float" in str(hint):

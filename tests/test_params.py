@@ -62,3 +62,12 @@ def test_unreadable_files(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(ParameterError, match="bad.json"):
         load_params(bad)
+
+
+def test_big_integer_seeds_are_exact():
+    assert from_dict({"seed": 2**53 + 1}).seed == 2**53 + 1
+    assert from_dict({"seed": 2**63 - 1}).seed == 2**63 - 1
+    with pytest.raises(ParameterError, match="seed"):
+        from_dict({"seed": 2**63})
+    with pytest.raises(ParameterError, match="seed"):
+        from_dict({"seed": 1.5})
