@@ -66,20 +66,25 @@ def _simulate(args) -> int:
     return 0
 
 
+def _num(x, fmt: str, scale: float = 1.0) -> str:
+    """Format a metric that may be missing (None: e.g. no complete sol in a short run)."""
+    return "n/a" if x is None else format(scale * x, fmt)
+
+
 def _metrics_summary(m: dict) -> str:
     """A few headline mission metrics (the full set is in stats.json)."""
     lines = []
     cov = m.get("coverage") or {}
-    if cov.get("global_fraction") is not None:
-        lines.append(f"coverage: {100 * cov['global_fraction']:.3f} % of Mars (union of footprints), "
-                     f"overlap {cov.get('overlap') or float('nan'):.2f}")
+    if "global_fraction" in cov:
+        lines.append(f"coverage: {_num(cov.get('global_fraction'), '.3f', 100)} % of Mars (union of footprints), "
+                     f"overlap {_num(cov.get('overlap'), '.2f')}")
     pw = m.get("power") or {}
     if isinstance(pw.get("battery_needed_wh"), dict):
-        lines.append(f"power: battery needed (worst night) {pw['battery_needed_wh'].get('max', float('nan')):.1f} Wh, "
-                     f"negative-margin rover-sols {100 * (pw.get('negative_margin_fraction') or 0):.1f} %")
+        lines.append(f"power: battery needed (worst night) {_num(pw['battery_needed_wh'].get('max'), '.1f')} Wh, "
+                     f"negative-margin rover-sols {_num(pw.get('negative_margin_fraction'), '.1f', 100)} %")
     tm = m.get("telemetry") or {}
-    if tm.get("fraction_returned") is not None:
-        lines.append(f"telemetry: {100 * tm['fraction_returned']:.1f} % of data returned")
+    if "fraction_returned" in tm:
+        lines.append(f"telemetry: {_num(tm.get('fraction_returned'), '.1f', 100)} % of data returned")
     return "\n".join(lines)
 
 

@@ -40,6 +40,15 @@ def test_simulate_writes_products(tmp_path):
     assert stats["metrics"]["coverage"]["global_fraction"] > 0
 
 
+def test_short_run_without_a_complete_sol(tmp_path):
+    # a tenth of a sol: no complete local sol, so per-sol budgets are undefined (null), not a crash
+    params = tmp_path / "p.json"
+    params.write_text('{"mission": {"n_rovers": 3, "duration_sols": 0.1}}')
+    r = _run("simulate", str(params), "--out", str(tmp_path / "out"))
+    assert r.returncode == 0, r.stderr
+    assert "n/a" in r.stdout and (tmp_path / "out" / "stats.json").exists()
+
+
 @pytest.mark.parametrize("content,field", [
     ('{"rover": {"mass_kg": -3}}', "rover.mass_kg"),
     ('{"rover": {"radius_m": 0}}', "rover.radius_m"),
