@@ -43,7 +43,7 @@ COSLAT_FLOOR = 1e-9
 FASTMATH = {"contract", "arcp", "nsz"}
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def step_velocity(ve, vn, we, wn, rho, a_e, a_n, cos_beta, dt, k_area_over_m, g, mu, scheme):
     """Advance the rover velocity one step. Units: [m/s], [kg/m^3], [m/s^2], [s], [m^2/kg].
 
@@ -83,7 +83,7 @@ _M2 = np.uint64(0x94D049BB133111EB)
 _G = np.uint64(0x9E3779B97F4A7C15)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _mix64(z):
     """SplitMix64 finaliser (Steele, Lea & Flood 2014): a bijective avalanche mix of 64 bits."""
     z = (z ^ (z >> np.uint64(30))) * _M1
@@ -91,7 +91,7 @@ def _mix64(z):
     return z ^ (z >> np.uint64(31))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def counter_uniform(seed, rover, step, lane):
     """Uniform (0, 1) from the counter (seed, rover, step, lane); all arguments non-negative ints."""
     z = _mix64(np.uint64(seed) ^ _mix64(np.uint64(rover) * _G + np.uint64(lane)))
@@ -99,7 +99,7 @@ def counter_uniform(seed, rover, step, lane):
     return (float(z >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def counter_normal_pair(seed, rover, step, lane):
     """Two independent standard normals (Box-Muller) from lanes 2*lane and 2*lane + 1."""
     u1 = counter_uniform(seed, rover, step, 2 * lane)
@@ -117,7 +117,7 @@ def counter_normals(seed, rover, n_steps, lane):
     return out
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def advance_position(lat, lon, ve, vn, de, dn, radius):
     """Move by (de, dn) [m] east/north from (lat, lon) [deg]; handle pole crossing and wrap.
 
@@ -127,7 +127,7 @@ def advance_position(lat, lon, ve, vn, de, dn, radius):
     return _advance(lat, lon, ve, vn, de, dn, radius, math.cos(lat * DEG))
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def _advance(lat, lon, ve, vn, de, dn, radius, coslat):
     """:func:`advance_position` with cos(lat) supplied (the kernel computes it once a step)."""
     # The paper writes R_lon = R cos(q_lat/(180 pi)); that is a typo for R cos(q_lat pi/180).
@@ -154,7 +154,7 @@ def _advance(lat, lon, ve, vn, de, dn, radius, coslat):
     return lat_new, lon_new, ve, vn
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def _wrap_index(j, n):
     """j mod n for j in [-n, 2n) without an integer division (the hot loop calls this a lot)."""
     if j < 0:
@@ -164,7 +164,7 @@ def _wrap_index(j, n):
     return j
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def _row_step(height, i, j, nlat):
     """Central-difference height step between rows at node (i, j) [m] (one-sided at the ends)."""
     if nlat == 1:
@@ -176,7 +176,7 @@ def _row_step(height, i, j, nlat):
     return 0.5 * (float(height[i + 1, j]) - float(height[i - 1, j]))
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def _terrain_locate(lat, lon, nlat, nlon, tgeom):
     """Cell (i0, j0) and fractional position (fi, tj) of (lat, lon) on the height grid."""
     fi = (lat - tgeom[0]) / tgeom[1]
@@ -192,7 +192,7 @@ def _terrain_locate(lat, lon, nlat, nlon, tgeom):
     return i0, _wrap_index(int(j), nlon), fi, fj - j
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def _terrain_cell(height, i0, j0, nlat, nlon):
     """The 12 numbers of one cell: corner heights and corner gradient steps [m]
     (h00, h01, h10, h11, column steps c.., row steps r..)."""
@@ -213,7 +213,7 @@ def _terrain_cell(height, i0, j0, nlat, nlon):
             _row_step(height, i1, j0, nlat), _row_step(height, i1, j1, nlat))
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def _terrain_eval(cell, i0, fi, tj, coslat, tgeom, radius):
     """Height and slope terms from a cell's 12 numbers (see :func:`terrain_sample`)."""
     h00, h01, h10, h11, c00, c01, c10, c11, r00, r01, r10, r11 = cell
@@ -235,7 +235,7 @@ def _terrain_eval(cell, i0, fi, tj, coslat, tgeom, radius):
     return h, -gx * ie, -gy * inn, ie * inn
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def _clamped_coslat(lat, fi, nlat, tgeom):
     """cos of the latitude, or of the outermost row's latitude beyond it: the grid has no data
     closer to the pole, so the east spacing stays that of the polar row (32 m at 4 px/deg)."""
@@ -244,7 +244,7 @@ def _clamped_coslat(lat, fi, nlat, tgeom):
     return math.cos(lat * DEG)
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def terrain_sample(lat, lon, height, tgeom, radius):
     """Height [m] and slope terms at (lat, lon) [deg] on a MOLA-style grid.
 
@@ -276,7 +276,7 @@ def terrain_sample_many(lat, lon, height, tgeom, radius):
     return out
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def _axis(x, x0, inv_dx, n, cyclic):
     """Index pair and weight of x on a regular axis (inv_dx = 1/step); cyclic axes wrap,
     others clamp."""
@@ -300,7 +300,7 @@ def _axis(x, x0, inv_dx, n, cyclic):
     return i0, i0 + 1, f - i0
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def climate_sample(ls, ut, lat, lon, fields, cgeom, with_sd):
     """Wind (u, v) [m/s], ln(rho reduced to the areoid) and wind SD (su, sv) [m/s] at one
     place and time; the SD channels are read only when ``with_sd``.
@@ -343,7 +343,7 @@ def climate_sample(ls, ut, lat, lon, fields, cgeom, with_sd):
     return u, v, q, su, sv
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def table_value(table, t, table_dt):
     """Linear interpolation in a regularly sampled table at time t [s]."""
     x = t / table_dt
@@ -390,7 +390,7 @@ V_ON, V_SCALE, V_A_FAST, V_A_DAY, V_FRAC_DAY, V_EVERY, V_SEED = range(7)
 N_VARIABILITY = 7
 
 
-@nb.njit(cache=True, inline="always", fastmath=FASTMATH)
+@nb.njit(cache=True, fastmath=FASTMATH)
 def _bearing(lat, lon, tlat, tlon):
     """Unit vector (east, north) of the great-circle course to the target, and the distance
     [rad] to it (haversine)."""
