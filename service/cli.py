@@ -184,6 +184,33 @@ def _bar(status: dict, t0: float) -> str:
             f"{time.monotonic() - t0:5.1f} s, {eta_s}")
 
 
+def poll_until_done(http, location: str, status: dict, *, render, timeout: float, interval: float,
+                    prog: str, what: str) -> tuple[int | None, dict]:
+    """Poll ``location`` until the job (run or study) ends, drawing ``render(status)`` on stderr.
+
+    Returns (None, final status), or (exit code, last status) on timeout (4), an HTTP problem
+    (1) or Ctrl-C (130, after asking the service to cancel the job)."""
+    t0 = time.monotonic()
+    try:
+        while status["status"] not in ("succeeded", "failed", "canceled"):
+            sys.stderr.write(render(status))
+            sys.stderr.flush()
+            if time.monotonic() - t0 > timeout:
+                print(f"\n{prog}: still {status['status']} after {timeout:g} s", file=sys.stderr)
+                return 4, status
+            time.sleep(interval)
+            code, _h, raw = http("GET", location)
+            if code != 200:
+                print(f"\n{prog}: {_problem_text(code, raw)}", file=sys.stderr)
+                return 1, status
+            status = json.loads(raw)
+    except KeyboardInterrupt:
+        http("DELETE", location)
+        print(f"\n{prog}: canceled {what} {status['id']}", file=sys.stderr)
+        return 130, status
+    return None, status
+
+
 def _submit(args) -> int:
     from sim_core.metrics.stats import format_table10
 
@@ -211,23 +238,10 @@ def _submit(args) -> int:
         print(status["id"])
         return 0
     t0 = time.monotonic()
-    try:
-        while status["status"] not in ("succeeded", "failed", "canceled"):
-            sys.stderr.write(_bar(status, t0))
-            sys.stderr.flush()
-            if time.monotonic() - t0 > args.timeout:
-                print(f"\ntumbleweed submit: still {status['status']} after {args.timeout:g} s", file=sys.stderr)
-                return 4
-            time.sleep(0.5)
-            code, _h, raw = http("GET", location)
-            if code != 200:
-                print(f"\ntumbleweed submit: {_problem_text(code, raw)}", file=sys.stderr)
-                return 1
-            status = json.loads(raw)
-    except KeyboardInterrupt:
-        http("DELETE", location)
-        print(f"\ntumbleweed submit: canceled run {status['id']}", file=sys.stderr)
-        return 130
+    rc, status = poll_until_done(http, location, status, render=lambda st: _bar(st, t0), timeout=args.timeout,
+                                 interval=0.5, prog="tumbleweed submit", what="run")
+    if rc is not None:
+        return rc
     sys.stderr.write(_bar(status, t0) + "\n")
     if status["status"] != "succeeded":
         err = status.get("error") or {}

@@ -79,7 +79,7 @@ def _local(spec_raw: dict, out: str | None) -> int:
 
 
 def _study(args) -> int:
-    from .cli import _Http, _problem_text
+    from .cli import _Http, _problem_text, poll_until_done
 
     try:
         raw = _load(args.spec)
@@ -104,26 +104,17 @@ def _study(args) -> int:
         print(status["id"])
         return 0
     t0 = time.monotonic()
-    try:
-        while status["status"] not in ("succeeded", "failed", "canceled"):
-            p = status["progress"]
-            sys.stderr.write(f"\r{status['status']:<9} {100 * p['fraction']:5.1f} %  {p['cases_succeeded']} ok, "
-                             f"{p['cases_failed']} failed, {p['cases_in_flight']} running, {p['cases_cached']} cached, "
-                             f"{time.monotonic() - t0:6.1f} s")
-            sys.stderr.flush()
-            if time.monotonic() - t0 > args.timeout:
-                print(f"\ntumbleweed study: still {status['status']} after {args.timeout:g} s", file=sys.stderr)
-                return 4
-            time.sleep(1.0)
-            code, _h, body = http("GET", location)
-            if code != 200:
-                print(f"\ntumbleweed study: {_problem_text(code, body)}", file=sys.stderr)
-                return 1
-            status = json.loads(body)
-    except KeyboardInterrupt:
-        http("DELETE", location)
-        print(f"\ntumbleweed study: canceled study {status['id']}", file=sys.stderr)
-        return 130
+
+    def render(st) -> str:
+        p = st["progress"]
+        return (f"\r{st['status']:<9} {100 * p['fraction']:5.1f} %  {p['cases_succeeded']} ok, "
+                f"{p['cases_failed']} failed, {p['cases_in_flight']} running, {p['cases_cached']} cached, "
+                f"{time.monotonic() - t0:6.1f} s")
+
+    rc, status = poll_until_done(http, location, status, render=render, timeout=args.timeout, interval=1.0,
+                                 prog="tumbleweed study", what="study")
+    if rc is not None:
+        return rc
     sys.stderr.write("\n")
     if status["status"] != "succeeded":
         err = status.get("error") or {}

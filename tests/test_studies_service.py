@@ -126,3 +126,49 @@ def test_study_api_key(api_settings):
     with make_client(api_settings, api_key="k") as c:
         _problem(c.post("/v1/studies", json=FACTORIAL), 401)
         assert c.post("/v1/studies", json=FACTORIAL, headers={"X-API-Key": "k"}).status_code == 202
+
+
+def test_study_cli_against_the_live_api(worker_settings, workers, tmp_path):
+    """`tumbleweed study STUDY.yaml --url ... --out DIR` against a real uvicorn + the conftest workers."""
+    import json
+    import subprocess
+    import sys
+
+    import httpx
+    import yaml
+
+    from conftest import ROOT, free_port, service_env
+
+    port = free_port()
+    env = service_env(**worker_settings, warm_environment="false")
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.main:app", "--host", "127.0.0.1", "--port",
+                             str(port), "--log-level", "warning"], env=env, cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        t0 = time.monotonic()
+        while True:
+            try:
+                if httpx.get(base + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert proc.poll() is None and time.monotonic() - t0 < 60, "uvicorn did not start"
+            time.sleep(0.1)
+        spec = tmp_path / "study.yaml"
+        spec.write_text(yaml.safe_dump({**FACTORIAL, "name": "cli-study", "seed": 5}))
+        r = subprocess.run([sys.executable, "-m", "sim_core.cli", "study", str(spec), "--url", base, "--out",
+                            str(tmp_path / "out")], env=env, cwd=ROOT, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        res = json.loads((tmp_path / "out" / "result.json").read_text())
+        assert len(res["table"]) == 4 and not res["failed_cases"]
+        rows = list(csv.DictReader(io.StringIO((tmp_path / "out" / "table.csv").read_text())))
+        assert len(rows) == 4 and {r["rover.radius_m"] for r in rows} == {"2.5", "4.0"}
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(yaml.safe_dump({**FACTORIAL, "design": {"type": "no-such-design"}}))
+        r = subprocess.run([sys.executable, "-m", "sim_core.cli", "study", str(bad), "--url", base], env=env,
+                           cwd=ROOT, capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and "design" in r.stderr
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
