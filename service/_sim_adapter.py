@@ -27,7 +27,7 @@ from sim_core.constants import SOL_S
 from sim_core.params import Environment, SimulationParams, from_dict, to_dict
 
 __all__ = ["canonical", "data_version", "dedup_key", "plan_chunks", "expected_rover_sols", "chunk_payload",
-           "write_tracks", "read_tracks", "result_from_chunk", "partial_statistics", "PARTIAL_QUANTITIES"]
+           "write_tracks", "read_tracks", "result_from_chunk", "partial_statistics", "chunk_summary", "PARTIAL_QUANTITIES"]
 
 _SCALARS = ("rover_steps", "wall_time_s", "completed", "provenance", "params")
 
@@ -146,21 +146,40 @@ def result_from_chunk(params: SimulationParams, payload: dict[str, Any], tracks:
                        provenance=dict(payload["provenance"]))
 
 
-def partial_statistics(payloads: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Mean, std and 95 % CI of the Table-10 quantities over the rovers of the finished chunks."""
-    if not payloads:
-        return {}
+def chunk_summary(res) -> dict[str, list[float]]:
+    """Mergeable summary of a chunk for the partial statistics: (n, mean, M2) per quantity.
+
+    Stored beside the chunk result, so a status poll reads a few numbers per chunk instead of
+    every rover's arrays."""
     from sim_core.metrics.stats import per_rover_table
 
-    cat = SimpleNamespace(**{k: np.concatenate([np.asarray(p["arrays"][k][1], dtype=float) for p in payloads])
-                             for k in ("lifetime_s", "distance_m", "moving_time_s", "max_speed_ms")})
-    table = per_rover_table(cat)
+    table = per_rover_table(res)
     out = {}
     for q in PARTIAL_QUANTITIES:
         x = np.asarray(table[q], dtype=float)
-        n = int(x.size)
-        mean = float(x.mean())
-        sd = float(x.std(ddof=1)) if n > 1 else None
+        m = float(x.mean()) if x.size else 0.0
+        out[q] = [int(x.size), m, float(((x - m) ** 2).sum())]
+    return out
+
+
+def partial_statistics(summaries: list[dict[str, list[float]]]) -> dict[str, dict[str, Any]]:
+    """Mean, std and 95 % CI of the Table-10 quantities over the rovers of the finished chunks,
+    combined from :func:`chunk_summary` parts (Chan et al.'s pairwise update)."""
+    if not summaries:
+        return {}
+    out = {}
+    for q in PARTIAL_QUANTITIES:
+        n, mean, m2 = 0, 0.0, 0.0
+        for s in summaries:
+            nb, mb, m2b = s[q]
+            if nb == 0:
+                continue
+            d = mb - mean
+            tot = n + nb
+            mean += d * nb / tot
+            m2 += m2b + d * d * n * nb / tot
+            n = tot
+        sd = math.sqrt(m2 / (n - 1)) if n > 1 else None
         half = 1.96 * sd / math.sqrt(n) if sd is not None else None
         out[q] = {"mean": mean, "std": sd, "n": n,
                   "ci95": [mean - half, mean + half] if half is not None else [None, None]}

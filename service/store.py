@@ -210,6 +210,14 @@ class RunStore:
         self.r.expire(key, self.ttl)
         return ok
 
+    def put_summary(self, run_id: str, index: int, summary: dict) -> None:
+        key = self.run_key(run_id, "summaries")
+        self.r.hsetnx(key, str(index), json.dumps(summary))
+        self.r.expire(key, self.ttl)
+
+    def chunk_summaries(self, run_id: str) -> dict[int, dict]:
+        return {int(k): json.loads(v) for k, v in self.r.hgetall(self.run_key(run_id, "summaries")).items()}
+
     def chunks_done(self, run_id: str) -> int:
         return int(self.r.hlen(self.run_key(run_id, "chunks")))
 

@@ -99,6 +99,7 @@ def run_chunk(self, run_id: str, index: int) -> str:
         payload = sa.chunk_payload(res)
         payload["worker"] = self.request.hostname  # who computed it (diagnostics; tests check sharing)
         payload["attempt"] = attempts
+        st.put_summary(run_id, index, sa.chunk_summary(res))  # first: the chunk counts as done after
         st.put_chunk(run_id, index, payload)
         st.touch(run_id)
     except _Canceled:

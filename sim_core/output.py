@@ -343,7 +343,7 @@ def plot_track_map(
     ax.set(xlim=(0, 360), ylim=(-90, 90), xticks=np.arange(0, 361, 30), yticks=np.arange(-90, 91, 30),
            xlabel="East longitude [deg]", ylabel="Latitude [deg]", title=title, aspect="equal")
     with _atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi)
+        fig.savefig(tmp, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})  # speed over bytes
 
 
 def plot_coverage_map(
@@ -383,7 +383,7 @@ def plot_coverage_map(
     ax.set(xlim=(0, 360), ylim=(-90, 90), xticks=np.arange(0, 361, 30), yticks=np.arange(-90, 91, 30),
            xlabel="East longitude [deg]", ylabel="Latitude [deg]", title=title, aspect="equal")
     with _atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi)
+        fig.savefig(tmp, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})  # speed over bytes
 
 
 def plot_metrics_panels(
@@ -430,4 +430,4 @@ def plot_metrics_panels(
     if title:
         fig.suptitle(title)
     with _atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi)
+        fig.savefig(tmp, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})  # speed over bytes

@@ -56,14 +56,26 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
     per_rover = {k: (np.asarray(v, dtype=float), units[k], DEFINITIONS[k]) for k, v in table.items()}
     per_rover["lat0_deg"] = (result.lat0_deg, "degrees_north", "spawn latitude")
     per_rover["lon0_deg"] = (result.lon0_deg, "degrees_east", "spawn east longitude")
-    write_trajectories_netcdf(
-        paths["trajectories"], time_s=result.time_s, lat_deg=result.track_lat_deg, lon_deg=result.track_lon_deg,
+    nc_args = dict(
+        path=paths["trajectories"], time_s=result.time_s, lat_deg=result.track_lat_deg, lon_deg=result.track_lon_deg,
         rover_id=result.rover_index, per_rover=per_rover,
         global_attrs={"title": "Tumbleweed swarm trajectories", "source": f"sim_core {result.provenance.get('sim_core_version')}",
                       "parameters_json": json.dumps(to_dict(p), sort_keys=True), "seed": int(p.seed),
                       "terrain": str(result.provenance.get("terrain")), "climate": str(result.provenance.get("climate"))},
         start_utc=p.mission.start.utc,
     )
+    # the netCDF library writes without the GIL: let it run beside the PNG rendering
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        nc_job = pool.submit(write_trajectories_netcdf, **nc_args)
+        _draw_pngs(result, paths, terrain, metrics)
+        nc_job.result()
+    return paths
+
+
+def _draw_pngs(result, paths: dict, terrain, metrics) -> None:
+    p = result.params
     relief = terrain if terrain is not None and terrain.height_m.size > 1 else builtin_terrain()
     n = result.track_lat_deg.shape[0]
     # a map of more than ~1000 tracks is unreadable and slow to draw: show an even subset
@@ -79,7 +91,6 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
     else:
         paths.pop("coverage")
     _plots_png(result, metrics or {}, paths["plots"])
-    return paths
 
 
 def _plots_png(result, metrics: dict, path: str) -> None:

@@ -161,11 +161,11 @@ def _run_context(request: Request, rec: dict) -> dict[str, Any]:
     if rec["status"] not in TERMINAL:
         from .. import _sim_adapter as sa
 
-        payloads = st.chunk_results(rec["id"])
-        if payloads:
+        summaries = st.chunk_summaries(rec["id"])
+        if summaries:
             from ..store import json_safe
 
-            partial = data.partial_rows(json_safe(sa.partial_statistics(list(payloads.values()))))
+            partial = data.partial_rows(json_safe(sa.partial_statistics(list(summaries.values()))))
     files = data.files_of(settings.artifacts_dir, rec["id"]) if rec["status"] == "succeeded" else []
     avail = {f["name"] for f in files}
     plot_list = []

@@ -43,8 +43,8 @@ def status_body(request: Request, st: RunStore, rec: dict, *, partial: bool = Tr
     run_id, chunks = rec["id"], rec["chunks"]
     n = chunks[-1][1] if chunks else 0
     terminal = rec["status"] in TERMINAL
-    payloads = st.chunk_results(run_id) if partial and not terminal else {}
-    done_idx = set(payloads) if payloads else st.done_indices(run_id)
+    summaries = st.chunk_summaries(run_id) if partial and not terminal else {}
+    done_idx = st.done_indices(run_id)
     if rec["status"] == "succeeded":
         done_idx = set(range(len(chunks)))
     prog = st.progress(run_id)
@@ -73,7 +73,7 @@ def status_body(request: Request, st: RunStore, rec: dict, *, partial: bool = Tr
                      "rover_sols_done": sum(p.get("rover_sols_done", 0.0) for p in prog.values()),
                      "rover_sols_total": rec.get("rover_sols_total", 0.0)},
         "eta_seconds": eta,
-        "partial": json_safe(sa.partial_statistics(list(payloads.values()))) if payloads else {},
+        "partial": json_safe(sa.partial_statistics([summaries[i] for i in sorted(summaries) if i in done_idx])),
         "created_at": _ts(rec["created_at"]), "started_at": _ts(rec.get("started_at")),
         "finished_at": _ts(rec.get("finished_at")), "last_updated_at": _ts(rec["updated_at"]),
         "error": rec.get("error"), "links": links,
