@@ -7,7 +7,7 @@ prefork pool, the Redis at TUMBLEWEED_REDIS_URL / 127.0.0.1:6379 under a fresh k
 queue), posts one run, polls until it succeeds and prints wall time, rover-steps/s and the
 speed-up over one worker. Also prints the in-process kernel time of the same run for the
 service overhead. Mission metrics are switched off so the kernel dominates (they run once, in
-the aggregation step).
+the aggregation step); `--metrics` keeps them on.
 """
 
 from __future__ import annotations
@@ -84,9 +84,11 @@ def main() -> None:
     ap.add_argument("--rovers", type=int, default=10000)
     ap.add_argument("--sols", type=float, default=2.0)
     ap.add_argument("--workers", default="1,2")
+    ap.add_argument("--metrics", action="store_true", help="keep the default mission metrics on (computed once, "
+                    "in the aggregation step); the in-process figure then includes them too")
     args = ap.parse_args()
     params = {"mission": {"n_rovers": args.rovers, "lifetime": {"mean_sols": args.sols}},
-              "metrics": {"enabled": False}, "seed": int(time.time())}
+              "metrics": {"enabled": bool(args.metrics)}, "seed": int(time.time())}
 
     import numba
 
@@ -94,9 +96,17 @@ def main() -> None:
     from sim_core.montecarlo import simulate
 
     numba.set_num_threads(1)
-    r = simulate(from_dict(params))
+    p = from_dict(params)
+    r = simulate(p)
     print(f"in-process kernel, 1 thread: {r.rover_steps:.3e} rover-steps in {r.wall_time_s:.2f} s "
           f"({r.rover_steps / r.wall_time_s / 1e6:.2f} M/s)")
+    if args.metrics:
+        from sim_core.environment.build import build_environment
+        from sim_core.metrics.mission import mission_metrics
+
+        t = time.perf_counter()
+        mission_metrics(r, build_environment(p.environment)[1])
+        print(f"in-process mission metrics: {time.perf_counter() - t:.2f} s")
     base = None
     for w in (int(x) for x in args.workers.split(",")):
         wall, res = run_service(w, params)

@@ -614,3 +614,25 @@ def propagate_swarm(state, rover_ids, n_steps, dt, out_every, scheme,
         state[r, S_XV_D] = xvd
         state[r, S_ARRIVAL_T] = t_arr
         state[r, S_BRAKED] = braked
+
+
+@nb.njit(cache=True, parallel=True, fastmath=FASTMATH)
+def climate_field_many(values, cgeom, ls, ut, lat, lon):
+    """A climate field (n_lat, n_lon, n_season, n_ut) float32, place-major, sampled at many
+    points with exactly the kernel's axes and weights (see :func:`climate_sample`)."""
+    ny, nx, ns, nt = values.shape[0], values.shape[1], values.shape[2], values.shape[3]
+    out = np.empty(ls.shape[0])
+    for k in nb.prange(ls.shape[0]):
+        s0, s1, ws = _axis(ls[k], cgeom[0], cgeom[1], ns, True)
+        t0, t1, wt = _axis(ut[k], cgeom[2], cgeom[3], nt, True)
+        y0, y1, wy = _axis(lat[k], cgeom[4], cgeom[5], ny, False)
+        x0, x1, wx = _axis(lon[k], cgeom[6], cgeom[7], nx, True)
+        acc = 0.0
+        for c in range(4):
+            yc = y1 if c & 2 else y0
+            xc = x1 if c & 1 else x0
+            wc = (wy if c & 2 else 1.0 - wy) * (wx if c & 1 else 1.0 - wx)
+            acc += wc * ((1.0 - ws) * ((1.0 - wt) * values[yc, xc, s0, t0] + wt * values[yc, xc, s0, t1])
+                         + ws * ((1.0 - wt) * values[yc, xc, s1, t0] + wt * values[yc, xc, s1, t1]))
+        out[k] = acc
+    return out

@@ -105,11 +105,17 @@ def net_flux(z_deg, tau, albedo) -> np.ndarray:
     z = np.asarray(z_deg, float) / 100.0
     tau = np.clip(np.asarray(tau, float), 0.0, TAU_MAX)
     al = np.asarray(albedo, float)
-    zj = np.stack([z**j for j in range(6)], axis=-1)      # (..., 6)
-    ti = np.stack([tau**i for i in range(6)], axis=-1)    # (..., 6)
-    p0 = np.einsum("...j,ji,...i->...", zj, NET_FLUX_COEFFS[0], ti)
-    p1 = np.einsum("...j,ji,...i->...", zj, NET_FLUX_COEFFS[1], ti)
-    return np.maximum((p0 + al * p1) * (1.0 - al), 0.0)
+    # sum_ji C[j, i] z^j tau^i by Horner in both variables (no (..., 6) temporaries)
+    p = []
+    for coeffs in NET_FLUX_COEFFS[:2]:
+        acc = np.zeros(np.broadcast(z, tau).shape)
+        for j in range(coeffs.shape[0] - 1, -1, -1):
+            row = np.full(tau.shape, coeffs[j, -1])
+            for i in range(coeffs.shape[1] - 2, -1, -1):
+                row = row * tau + coeffs[j, i]
+            acc = acc * z + row
+        p.append(acc)
+    return np.maximum((p[0] + al * p[1]) * (1.0 - al), 0.0)
 
 
 def irradiance_components(cosz, ls_deg, tau, albedo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -155,50 +161,18 @@ def daily_insolation_h(ls_deg: float, lat_deg: float, tau: float, albedo: float,
     return float(np.trapezoid(g, T) if hasattr(np, "trapezoid") else np.trapz(g, T))
 
 
-def _axis(x) -> tuple[float, float, int]:
-    x = np.asarray(x, float)
-    return float(x[0]), float(x[1] - x[0]) if x.size > 1 else 1.0, x.size
-
-
 def interpolate_climate(field: np.ndarray, climate, ls_deg, ut_h, lat_deg, lon_deg) -> np.ndarray:
-    """Multilinear interpolation of a (season, UT, lat, lon) climate field; Ls, UT and longitude
-    are cyclic (360 deg, 24 h, 360 deg), latitude is clamped at the grid ends."""
-    coords = []
-    for ax, val, period in ((climate.ls_deg, ls_deg, 360.0), (climate.ut_h, ut_h, 24.0),
-                            (climate.lat_deg, lat_deg, None), (climate.lon_deg, lon_deg, 360.0)):
-        x0, dx, nx = _axis(ax)
-        v = np.asarray(val, float)
-        if nx == 1:
-            coords.append((np.zeros(v.shape, np.int64), np.zeros(v.shape, np.int64), np.zeros(v.shape)))
-            continue
-        f = (v - x0) / dx
-        if period is None:
-            if dx < 0:
-                f = (v - x0) / dx
-            f = np.clip(f, 0.0, nx - 1.0)
-            i0 = np.minimum(np.floor(f).astype(np.int64), nx - 2)
-            coords.append((i0, i0 + 1, f - i0))
-        else:
-            cyc = abs(nx * dx - period) < 1e-6 * period
-            if cyc:
-                f = np.mod(f, nx)
-                i0 = np.floor(f).astype(np.int64) % nx
-                coords.append((i0, (i0 + 1) % nx, f - np.floor(f)))
-            else:
-                f = np.clip(np.mod(v - x0, period) / dx, 0.0, nx - 1.0)
-                i0 = np.minimum(np.floor(f).astype(np.int64), nx - 2)
-                coords.append((i0, i0 + 1, f - i0))
-    out = np.zeros(np.broadcast(*[c[2] for c in coords]).shape)
-    for corner in range(16):
-        w = 1.0
-        idx = []
-        for d in range(4):
-            lo, hi, fr = coords[d]
-            bit = (corner >> d) & 1
-            idx.append(hi if bit else lo)
-            w = w * (fr if bit else 1.0 - fr)
-        out += w * field[idx[0], idx[1], idx[2], idx[3]]
-    return out
+    """A (season, UT, lat, lon) climate field at the given points, with the swarm kernel's own
+    sampler (multilinear; Ls, UT and longitude cyclic, latitude clamped), so the budgets see
+    the climate exactly as the rovers do."""
+    from ..kernel._physics import climate_field_many
+
+    _, cgeom = climate.kernel_arrays()
+    values = np.ascontiguousarray(np.asarray(field, dtype=np.float32).transpose(2, 3, 0, 1))
+    b = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (ls_deg, ut_h, lat_deg, lon_deg)))
+    flat = [np.ascontiguousarray(x.ravel()) for x in b]
+    flat[3] = np.mod(flat[3], 360.0)
+    return climate_field_many(values, cgeom, *flat).reshape(b[0].shape)[()]
 
 
 def _local_time_unwrapped_h(days: np.ndarray, lon_unwrapped: np.ndarray) -> np.ndarray:
