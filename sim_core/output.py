@@ -340,8 +340,17 @@ def plot_track_map(
         ax.scatter(e[:, 0], e[:, 1], s=22, marker="x", c="red", linewidths=1.2, label="end",
                    zorder=3, clip_on=False)
         ax.legend(loc="lower left", fontsize="small", framealpha=0.8)
+    _finish_map(fig, ax, path, title, dpi)
+
+
+def _finish_map(fig, ax, path, title: str, dpi: int) -> None:
+    """Equirectangular Mars axes (0-360 deg E, 90 S-90 N, 30 deg ticks) and an atomic PNG write."""
     ax.set(xlim=(0, 360), ylim=(-90, 90), xticks=np.arange(0, 361, 30), yticks=np.arange(-90, 91, 30),
            xlabel="East longitude [deg]", ylabel="Latitude [deg]", title=title, aspect="equal")
+    _save_png(fig, path, dpi)
+
+
+def _save_png(fig, path, dpi: int) -> None:
     with _atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})  # speed over bytes
 
@@ -380,10 +389,7 @@ def plot_coverage_map(
     ax.set_facecolor("0.92")
     mesh = ax.pcolormesh(np.asarray(lon_edges_deg), np.asarray(lat_edges_deg), v, cmap="viridis", shading="flat")
     fig.colorbar(mesh, ax=ax, shrink=0.8, pad=0.01).set_label("First visit [sol]")
-    ax.set(xlim=(0, 360), ylim=(-90, 90), xticks=np.arange(0, 361, 30), yticks=np.arange(-90, 91, 30),
-           xlabel="East longitude [deg]", ylabel="Latitude [deg]", title=title, aspect="equal")
-    with _atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})  # speed over bytes
+    _finish_map(fig, ax, path, title, dpi)
 
 
 def plot_metrics_panels(
@@ -429,5 +435,4 @@ def plot_metrics_panels(
         ax.grid(True, alpha=0.3)
     if title:
         fig.suptitle(title)
-    with _atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})  # speed over bytes
+    _save_png(fig, path, dpi)

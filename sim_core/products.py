@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .environment.terrain import TerrainGrid, builtin_terrain
-from .metrics.stats import per_rover_table, swarm_statistics
+from .metrics.stats import DEFINITIONS, per_rover_table, swarm_statistics
 from .output import plot_track_map, write_json, write_trajectories_netcdf
 from .params import to_dict
 
@@ -51,8 +51,6 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
     table = per_rover_table(result)
     units = {"distance_km": "km", "lifetime_sols": "sol", "mean_speed_elapsed_ms": "m s-1",
              "mean_speed_moving_ms": "m s-1", "max_speed_ms": "m s-1", "moving_fraction": "1"}
-    from .metrics.stats import DEFINITIONS
-
     per_rover = {k: (np.asarray(v, dtype=float), units[k], DEFINITIONS[k]) for k, v in table.items()}
     per_rover["lat0_deg"] = (result.lat0_deg, "degrees_north", "spawn latitude")
     per_rover["lon0_deg"] = (result.lon0_deg, "degrees_east", "spawn east longitude")

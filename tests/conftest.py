@@ -6,6 +6,7 @@ Redis at 127.0.0.1:6379, so it never touches another session's (or a developer's
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -123,6 +124,38 @@ def workers(worker_settings, tmp_path_factory):
     finally:
         for w in ws:
             w.stop()
+
+
+@contextlib.contextmanager
+def live_uvicorn(env: dict[str, str], log_path: Path):
+    """``uvicorn service.main:app`` as a subprocess on a free loopback port; yields its base URL."""
+    import httpx
+
+    port = free_port()
+    fh = open(log_path, "wb")
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.main:app", "--host", "127.0.0.1",
+                             "--port", str(port), "--log-level", "warning"], env=env, cwd=ROOT, stdout=fh,
+                            stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        t0 = time.monotonic()
+        while True:
+            try:
+                if httpx.get(base + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if proc.poll() is not None or time.monotonic() - t0 > 60:
+                pytest.fail(f"uvicorn did not start:\n{Path(log_path).read_text(errors='replace')[-3000:]}")
+            time.sleep(0.1)
+        yield base
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        fh.close()
 
 
 def make_client(settings: dict, **overrides):

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -19,7 +17,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from conftest import ROOT, free_port, service_env
+from conftest import ROOT, live_uvicorn, service_env
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -36,34 +34,10 @@ _state: dict[str, str] = {}
 @pytest.fixture(scope="module")
 def live_app(worker_settings, workers, tmp_path_factory):
     """``uvicorn service.main:app`` on a free loopback port, on the workers' Redis prefix and queue."""
-    port = free_port()
     env = service_env(**worker_settings, api_keys=",".join(f"{n}:{k}" for n, k in KEYS.items()),
                       warm_environment="false")
-    log = tmp_path_factory.mktemp("uvicorn") / "uvicorn.log"
-    fh = open(log, "wb")
-    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.main:app", "--host", "127.0.0.1",
-                             "--port", str(port), "--log-level", "warning"], env=env, cwd=ROOT, stdout=fh,
-                            stderr=subprocess.STDOUT)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        t0 = time.monotonic()
-        while True:
-            try:
-                if httpx.get(base + "/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if proc.poll() is not None or time.monotonic() - t0 > 60:
-                pytest.fail(f"uvicorn did not start:\n{log.read_text(errors='replace')[-3000:]}")
-            time.sleep(0.1)
+    with live_uvicorn(env, tmp_path_factory.mktemp("uvicorn") / "uvicorn.log") as base:
         yield base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        fh.close()
 
 
 @pytest.fixture(scope="module")

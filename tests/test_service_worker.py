@@ -8,7 +8,6 @@ import signal
 import time
 
 import numpy as np
-import pytest
 import redis
 
 from conftest import wait_status

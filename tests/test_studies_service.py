@@ -6,7 +6,6 @@ import csv
 import io
 import time
 
-import pytest
 
 BASE = {"mission": {"n_rovers": 3, "duration_sols": 1}, "seed": 1}
 FACTORIAL = {"name": "radius-mass", "base": BASE,
@@ -134,27 +133,12 @@ def test_study_cli_against_the_live_api(worker_settings, workers, tmp_path):
     import subprocess
     import sys
 
-    import httpx
     import yaml
 
-    from conftest import ROOT, free_port, service_env
+    from conftest import ROOT, live_uvicorn, service_env
 
-    port = free_port()
     env = service_env(**worker_settings, warm_environment="false")
-    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.main:app", "--host", "127.0.0.1", "--port",
-                             str(port), "--log-level", "warning"], env=env, cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        t0 = time.monotonic()
-        while True:
-            try:
-                if httpx.get(base + "/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert proc.poll() is None and time.monotonic() - t0 < 60, "uvicorn did not start"
-            time.sleep(0.1)
+    with live_uvicorn(env, tmp_path / "uvicorn.log") as base:
         spec = tmp_path / "study.yaml"
         spec.write_text(yaml.safe_dump({**FACTORIAL, "name": "cli-study", "seed": 5}))
         r = subprocess.run([sys.executable, "-m", "sim_core.cli", "study", str(spec), "--url", base, "--out",
@@ -169,6 +153,3 @@ def test_study_cli_against_the_live_api(worker_settings, workers, tmp_path):
         r = subprocess.run([sys.executable, "-m", "sim_core.cli", "study", str(bad), "--url", base], env=env,
                            cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and "design" in r.stderr
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)

@@ -43,7 +43,6 @@ import numpy as np
 
 __all__ = [
     "BUILTIN_SHA256",
-    "COS_LAT_FLOOR",
     "MARS_MEAN_RADIUS_M",
     "MMAP_THRESHOLD_BYTES",
     "MOLA_CREDIT",
@@ -71,9 +70,6 @@ MOLA_CREDIT = (
 )
 #: Default planetary radius for slope metrics [m] (IAU mean radius of Mars).
 MARS_MEAN_RADIUS_M = 3.3895e6
-#: Floor on cos(latitude) in the east-west metric; it only bites within
-#: about 0.06 deg of the poles, where east slopes are not meaningful [-].
-COS_LAT_FLOOR = 1.0e-3
 #: Data files larger than this are converted to a memory-mapped ``.npy`` cache [B].
 MMAP_THRESHOLD_BYTES = 32 * 1024 * 1024
 

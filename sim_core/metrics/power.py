@@ -193,7 +193,6 @@ def power_metrics(result, cfg: PowerConfig | None = None, climate=None, chunk: i
     n, m = lat.shape
     if m < 2:
         raise ValueError("power budget needs at least two track samples")
-    dt = float(t[1] - t[0])
     t0 = float(result.provenance.get("start_j2000_tt_days", 0.0))
     days = t0 + t / 86400.0
     ls = np.asarray(marstime.mars_ls_deg(days))
@@ -320,7 +319,6 @@ def _budget_chunk(lat, lon, alive, prop_j, t, days, ls, ut, cfg: PowerConfig, cl
     g = _groups_stats(key, {"gen": e_gen[alive], "load": e_load[alive], "cnt": np.ones(key.size)}, n * nsol)
     complete = g["cnt"] >= full
     rs_gen, rs_load = g["gen"][complete], g["load"][complete]
-    rs_margin = rs_gen - rs_load
     rs_rover = np.nonzero(complete)[0] // nsol
     rs_sol = np.nonzero(complete)[0] % nsol
 
