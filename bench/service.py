@@ -5,8 +5,8 @@
 For each worker count it starts `tumbleweed serve --workers N` (real uvicorn, real Celery
 prefork pool, the Redis at TUMBLEWEED_REDIS_URL / 127.0.0.1:6379 under a fresh key prefix and
 queue), posts one run, polls until it succeeds and prints wall time, rover-steps/s and the
-speed-up over one worker. Also prints the in-process kernel time of the same run for the
-service overhead. Mission metrics are switched off so the kernel dominates (they run once, in
+speed-up over one worker, and the difference to the in-process kernel time of the same run
+on all cores (the issue's "result in <= 2 s more than the kernel alone"). Mission metrics are switched off so the kernel dominates (they run once, in
 the aggregation step); `--metrics` keeps them on.
 """
 
@@ -95,11 +95,12 @@ def main() -> None:
     from sim_core import from_dict
     from sim_core.montecarlo import simulate
 
-    numba.set_num_threads(1)
     p = from_dict(params)
+    simulate(p)  # compile / load the cached kernel
     r = simulate(p)
-    print(f"in-process kernel, 1 thread: {r.rover_steps:.3e} rover-steps in {r.wall_time_s:.2f} s "
-          f"({r.rover_steps / r.wall_time_s / 1e6:.2f} M/s)")
+    kernel_s = r.wall_time_s
+    print(f"in-process kernel, {numba.get_num_threads()} threads: {r.rover_steps:.3e} rover-steps in {kernel_s:.2f} s "
+          f"({r.rover_steps / kernel_s / 1e6:.2f} M/s)")
     if args.metrics:
         from sim_core.environment.build import build_environment
         from sim_core.metrics.mission import mission_metrics
@@ -114,7 +115,12 @@ def main() -> None:
         rate = steps / wall
         base = base or rate
         print(f"service, {w} worker process(es): POST -> succeeded {wall:6.2f} s, {rate / 1e6:6.2f} M rover-steps/s, "
-              f"speed-up {rate / base:4.2f}x")
+              f"speed-up {rate / base:4.2f}x, {wall - kernel_s:+.2f} s over the in-process kernel "
+              f"(target <= +2 s: {'met' if wall - kernel_s <= 2.0 else 'NOT met'})")
+        prov = res.get("provenance", {})
+        print(f"    chunk tasks: {len(prov.get('chunks', []))}, sum of chunk wall times "
+              f"{sum(prov.get('chunk_wall_time_s') or [0]):.2f} s; aggregation {prov.get('aggregate_wall_time_s', 0):.2f} s; "
+              f"metrics CPU per family [s]: {json.dumps({k: round(v, 2) for k, v in (res.get('metrics') or {}).get('timing_s', {}).items()})}")
 
 
 if __name__ == "__main__":

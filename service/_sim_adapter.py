@@ -26,7 +26,7 @@ from sim_core.constants import SOL_S
 from sim_core.params import Environment, SimulationParams, from_dict, to_dict
 
 __all__ = ["canonical", "data_version", "dedup_key", "plan_chunks", "expected_rover_sols", "chunk_payload",
-           "write_tracks", "read_tracks", "result_from_chunk", "partial_statistics", "chunk_summary", "PARTIAL_QUANTITIES"]
+           "write_tracks", "read_tracks", "chunk_metrics_partial", "merge_partials", "result_from_chunk", "partial_statistics", "chunk_summary", "PARTIAL_QUANTITIES"]
 
 _SCALARS = ("rover_steps", "wall_time_s", "completed", "provenance", "params")
 
@@ -126,14 +126,36 @@ def _atomic_write(path: Path, write) -> None:
         raise
 
 
-def write_tracks(path: Path, res) -> None:
+#: Prefix of the metric-partial arrays stored in a chunk's .npz beside its tracks.
+_PARTIAL_PREFIX = "metrics."
+
+
+def chunk_metrics_partial(res, climate) -> dict[str, np.ndarray] | None:
+    """The chunk's share of the per-rover mission metrics (coverage, reachability, power,
+    telemetry) as flat arrays, computed on the worker beside the kernel; None when metrics are off."""
+    from sim_core.metrics.mission import metrics_partial, partial_to_arrays
+
+    if not res.params.metrics.enabled:
+        return None
+    return partial_to_arrays(metrics_partial(res, climate))
+
+
+def write_tracks(path: Path, res, partial: dict[str, np.ndarray] | None = None) -> None:
+    """Tracks (and the chunk's metric partial) as one compressed .npz, written atomically."""
     _, bulk = _array_fields(res)
-    _atomic_write(path, lambda fh: np.savez_compressed(fh, **{k: getattr(res, k) for k in bulk}))
+    arrays = {k: getattr(res, k) for k in bulk}
+    arrays.update({_PARTIAL_PREFIX + k: v for k, v in (partial or {}).items()})
+    _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
 
 
-def read_tracks(path: Path) -> dict[str, np.ndarray]:
+def read_tracks(path: Path) -> tuple[dict[str, np.ndarray], dict | None]:
+    """(tracks, metrics partial or None) of a chunk file."""
+    from sim_core.metrics.mission import partial_from_arrays
+
     with np.load(path) as z:
-        return {k: z[k] for k in z.files}
+        tracks = {k: z[k] for k in z.files if not k.startswith(_PARTIAL_PREFIX)}
+        flat = {k[len(_PARTIAL_PREFIX):]: z[k] for k in z.files if k.startswith(_PARTIAL_PREFIX)}
+    return tracks, (partial_from_arrays(flat) if flat else None)
 
 
 def result_from_chunk(params: SimulationParams, payload: dict[str, Any], tracks: dict[str, np.ndarray]):
@@ -189,11 +211,19 @@ def steps_to_sols(steps: int, dt_s: float) -> float:
     return steps * dt_s / SOL_S
 
 
-def mission_metrics(result, climate=None) -> dict[str, Any]:
-    """Mission metrics of the metrics issue (``sim_core.metrics.mission_metrics``) on the merged run."""
-    import sim_core.metrics as m
+def merge_partials(partials: list[dict | None]) -> dict | None:
+    """Merged metrics partial of all chunks; None if any chunk has none (metrics off, or a chunk
+    file written before partials existed: the aggregation then computes everything itself)."""
+    from sim_core.metrics.mission import merge_metrics_partials
 
-    fn = getattr(m, "mission_metrics", None)
-    if fn is None or not result.params.metrics.enabled:
+    return merge_metrics_partials(partials) if partials and all(p is not None for p in partials) else None
+
+
+def mission_metrics(result, climate=None, partial: dict | None = None) -> dict[str, Any]:
+    """Mission metrics (``sim_core.metrics.mission_metrics``) of the merged run from the chunks'
+    merged partial (the network, which needs every rover at once, is computed here)."""
+    from sim_core.metrics.mission import mission_metrics as metrics
+
+    if not result.params.metrics.enabled:
         return {}
-    return json.loads(json.dumps(fn(result, climate=climate), default=float))
+    return json.loads(json.dumps(metrics(result, climate=climate, partial=partial), default=float))

@@ -77,7 +77,8 @@ class RunStore:
         return self.k("run", run_id, *sub)
 
     def _run_keys(self, run_id: str) -> list[str]:
-        return [self.run_key(run_id), *(self.run_key(run_id, s) for s in ("chunks", "progress", "attempts", "cancel"))]
+        return [self.run_key(run_id), *(self.run_key(run_id, s) for s in ("chunks", "progress", "attempts", "cancel",
+                                                                          "finished", "pending"))]
 
     # ------------------------------------------------------------------ create / read
     def create(self, *, owner: str, params: dict, chunks: list[tuple[int, int]], dedup_key: str,
@@ -229,6 +230,36 @@ class RunStore:
 
     def touch(self, run_id: str) -> None:
         self.r.hset(self.run_key(run_id), "updated_at", repr(time.time()))
+
+    # ------------------------------------------------------------------ finishing (two parts)
+    def try_lock(self, run_id: str, name: str, ttl_s: int) -> bool:
+        return bool(self.r.set(self.run_key(run_id, name), "1", nx=True, ex=ttl_s))
+
+    def unlock(self, run_id: str, name: str) -> None:
+        self.r.delete(self.run_key(run_id, name))
+
+    def locked(self, run_id: str, name: str) -> bool:
+        return bool(self.r.exists(self.run_key(run_id, name)))
+
+    def finish_part_done(self, run_id: str, part: str, info: dict) -> dict[str, dict]:
+        """Record a finished part of the aggregation (``summary``, ``tracks``) and return all finished parts."""
+        key = self.run_key(run_id, "finished")
+        pipe = self.r.pipeline()
+        pipe.hset(key, part, json.dumps(info))
+        pipe.expire(key, self.ttl)
+        pipe.hgetall(key)
+        return {k: json.loads(v) for k, v in pipe.execute()[-1].items()}
+
+    def finished_parts(self, run_id: str) -> dict[str, dict]:
+        return {k: json.loads(v) for k, v in self.r.hgetall(self.run_key(run_id, "finished")).items()}
+
+    def put_pending_result(self, run_id: str, result: dict) -> None:
+        """The run's result, kept until every part of the aggregation has finished."""
+        self.r.set(self.run_key(run_id, "pending"), json.dumps(json_safe(result), sort_keys=True), ex=self.ttl)
+
+    def pending_result(self, run_id: str) -> dict | None:
+        raw = self.r.get(self.run_key(run_id, "pending"))
+        return json.loads(raw) if raw else None
 
     def try_lock_aggregate(self, run_id: str, ttl_s: int) -> bool:
         return bool(self.r.set(self.run_key(run_id, "agg"), "1", nx=True, ex=ttl_s))

@@ -1,8 +1,12 @@
 """Celery tasks: ``run_chunk`` (rovers ``start <= i < stop`` of one run) and ``aggregate``.
 
-No chord: the chunk that completes the set enqueues ``aggregate``, which is re-runnable (a lock
-plus a terminal-status check make it run once) and is re-triggered by the API's watchdog if
-all chunks are done but the run never finished (a lost message, a killed worker).
+No chord: the chunk that completes the set enqueues the two halves of the aggregation,
+``render_tracks`` (trajectories.nc, map.png) and ``aggregate`` (mission metrics from the chunks'
+partials plus the network, stats.json, the other figures, the result); the one that finishes
+last succeeds the run. Both are re-runnable (locks, recorded finished parts and a terminal-status
+check make each run once); ``aggregate`` renders the tracks itself if that half is neither done
+nor running (a lost message), and the API's watchdog re-triggers ``aggregate`` if all chunks
+are done but the run never finished (a lost message, a killed worker).
 Tasks take only the run id and a chunk index: parameters come from the run record.
 """
 
@@ -95,7 +99,12 @@ def run_chunk(self, run_id: str, index: int) -> str:
                              batch_rovers=max(1, get_settings().batch_rovers))
         if not res.completed:
             raise _Canceled
-        sa.write_tracks(run_dir(run_id) / "chunks" / f"{index:05d}.npz", res)
+        # the per-rover metric families run here, in parallel across workers; only the network
+        # (all rovers at once) is left for the aggregation
+        from sim_core.environment.build import build_environment
+
+        _, climate = build_environment(params.environment, params.rover.radius_m)
+        sa.write_tracks(run_dir(run_id) / "chunks" / f"{index:05d}.npz", res, sa.chunk_metrics_partial(res, climate))
         payload = sa.chunk_payload(res)
         payload["worker"] = self.request.hostname  # who computed it (diagnostics; tests check sharing)
         payload["attempt"] = attempts
@@ -121,16 +130,89 @@ def _maybe_aggregate(run_id: str, n_chunks: int) -> None:
     st = store()
     if st.chunks_done(run_id) >= n_chunks:
         st.reset_aggregate_request(run_id)
-        aggregate.apply_async((run_id,), queue=get_settings().queue)
+        # two halves that run in parallel where two workers are free: the netCDF and the track map
+        # need only the tracks; metrics, statistics and the other figures go with the result
+        q = get_settings().queue
+        render_tracks.apply_async((run_id,), queue=q)
+        aggregate.apply_async((run_id,), queue=q)
+
+
+#: Parts of the aggregation; the run succeeds when both are done (whichever finishes last).
+FINISH_PARTS = ("summary", "tracks")
+
+
+def _merged_run(run_id: str, rec: dict, payloads: dict):
+    """(params, merged SwarmResult, per-chunk metric partials) of a run whose chunks are all done."""
+    from sim_core.montecarlo import merge_results
+    from sim_core.params import from_dict
+
+    from . import _sim_adapter as sa
+
+    params = from_dict(rec["params"])
+    parts, partials = [], []
+    for i in range(len(rec["chunks"])):
+        tracks, partial = sa.read_tracks(run_dir(run_id) / "chunks" / f"{i:05d}.npz")
+        parts.append(sa.result_from_chunk(params, payloads[i], tracks))
+        partials.append(partial)
+    return params, merge_results(parts), partials
+
+
+def _render(run_id: str, rec: dict, payloads: dict, host: str) -> None:
+    """The track half: trajectories.nc and map.png. Call with the ``render`` lock held."""
+    from sim_core.environment.build import build_environment
+    from sim_core.products import save_track_products
+
+    t = time.perf_counter()
+    params, merged, _ = _merged_run(run_id, rec, payloads)
+    terrain, _ = build_environment(params.environment, params.rover.radius_m)
+    save_track_products(merged, run_dir(run_id), terrain)
+    store().finish_part_done(run_id, "tracks", {"worker": host, "wall_time_s": time.perf_counter() - t})
+
+
+def _try_complete(run_id: str) -> bool:
+    """Succeed the run if both halves are done (atomic: of two racing callers one wins)."""
+    st = store()
+    parts = st.finished_parts(run_id)
+    result = st.pending_result(run_id)
+    if result is None or any(p not in parts for p in FINISH_PARTS):
+        return False
+    result["provenance"]["finish"] = parts
+    return st.transition(run_id, "succeeded", result=result)
+
+
+@celery_app.task(name="tumbleweed.render_tracks", bind=True, acks_late=True, reject_on_worker_lost=True)
+def render_tracks(self, run_id: str) -> str:
+    st, settings = store(), get_settings()
+    rec = st.get(run_id)
+    if rec is None or rec["status"] in TERMINAL:
+        return "nothing to do"
+    if "tracks" in st.finished_parts(run_id):
+        return "done already"
+    payloads = st.chunk_results(run_id)
+    if len(payloads) < len(rec["chunks"]):
+        return "chunks missing"
+    if st.cancel_requested(run_id):
+        st.transition(run_id, "canceled")
+        return "canceled"
+    if not st.try_lock(run_id, "render", settings.hard_time_limit_s):
+        return "locked"
+    try:
+        if "tracks" not in st.finished_parts(run_id):
+            _render(run_id, rec, payloads, self.request.hostname)
+    except Exception as exc:  # noqa: BLE001
+        log.exception("rendering of %s failed", run_id)
+        st.transition(run_id, "failed", error=problem("Rendering failed", f"{type(exc).__name__}: {exc}"))
+        return "failed"
+    finally:
+        st.unlock(run_id, "render")
+    return "succeeded" if _try_complete(run_id) else "tracks done"
 
 
 @celery_app.task(name="tumbleweed.aggregate", bind=True, acks_late=True, reject_on_worker_lost=True)
 def aggregate(self, run_id: str) -> str:
     from sim_core.environment.build import build_environment
     from sim_core.metrics import swarm_statistics
-    from sim_core.montecarlo import merge_results
-    from sim_core.params import from_dict
-    from sim_core.products import PRODUCT_FILES, save_products
+    from sim_core.products import PRODUCT_FILES, save_summary_products
 
     from . import _sim_adapter as sa
 
@@ -144,32 +226,41 @@ def aggregate(self, run_id: str) -> str:
         return "chunks missing"
     if not st.try_lock_aggregate(run_id, settings.hard_time_limit_s):
         return "locked"
+    t_start = time.perf_counter()
     try:
         if st.cancel_requested(run_id):
             st.transition(run_id, "canceled")
             return "canceled"
-        params = from_dict(rec["params"])
-        d = run_dir(run_id)
-        parts = [sa.result_from_chunk(params, payloads[i], sa.read_tracks(d / "chunks" / f"{i:05d}.npz"))
-                 for i in range(n_chunks)]
-        merged = merge_results(parts)
-        terrain, climate = build_environment(params.environment, params.rover.radius_m)
-        metrics = sa.mission_metrics(merged, climate)  # once: stats.json and the result share it
-        save_products(merged, d, terrain=terrain, climate=climate, metrics=metrics or None)
-        # enough to reproduce the run exactly: code, data identities, chunking, who ran what
-        provenance = {**merged.provenance, "code_commit": sa.code_commit(),
-                      "climate_sha256": climate.checksum(), "data_version": sa.data_version(params.environment),
-                      "seed": params.seed, "chunks": rec["chunks"],
-                      "workers": sorted({str(payloads[i].get("worker")) for i in range(n_chunks)}),
-                      "chunk_wall_time_s": [payloads[i].get("wall_time_s") for i in range(n_chunks)],
-                      "aggregated_by": self.request.hostname}
-        result = {"statistics": swarm_statistics(merged), "metrics": metrics,
-                  "provenance": provenance, "wall_time_s": merged.wall_time_s,
-                  "rover_steps": merged.rover_steps,
-                  "artifacts": {"trajectories": PRODUCT_FILES["trajectories"], "map": PRODUCT_FILES["map"]}}
-        st.r.hincrby(st.run_key(run_id), "aggregations", 1)
-        st.transition(run_id, "succeeded", result=result)
-        return "succeeded"
+        if "summary" not in st.finished_parts(run_id) or st.pending_result(run_id) is None:
+            params, merged, partials = _merged_run(run_id, rec, payloads)
+            _, climate = build_environment(params.environment, params.rover.radius_m)
+            partial = sa.merge_partials(partials)
+            metrics = sa.mission_metrics(merged, climate, partial)  # once: stats.json and the result share it
+            save_summary_products(merged, run_dir(run_id), climate=climate, metrics=metrics or None,
+                                  coverage=(partial or {}).get("coverage"))
+            # enough to reproduce the run exactly: code, data identities, chunking, who ran what
+            provenance = {**merged.provenance, "code_commit": sa.code_commit(),
+                          "climate_sha256": climate.checksum(), "data_version": sa.data_version(params.environment),
+                          "seed": params.seed, "chunks": rec["chunks"],
+                          "workers": sorted({str(payloads[i].get("worker")) for i in range(n_chunks)}),
+                          "chunk_wall_time_s": [payloads[i].get("wall_time_s") for i in range(n_chunks)],
+                          "aggregated_by": self.request.hostname}
+            result = {"statistics": swarm_statistics(merged), "metrics": metrics,
+                      "provenance": provenance, "wall_time_s": merged.wall_time_s,
+                      "rover_steps": merged.rover_steps,
+                      "artifacts": {"trajectories": PRODUCT_FILES["trajectories"], "map": PRODUCT_FILES["map"]}}
+            st.r.hincrby(st.run_key(run_id), "aggregations", 1)
+            st.put_pending_result(run_id, result)
+            st.finish_part_done(run_id, "summary", {"worker": self.request.hostname,
+                                                    "wall_time_s": time.perf_counter() - t_start})
+        # the track half is done, running elsewhere, or (lost message, busy queue) done here
+        if "tracks" not in st.finished_parts(run_id) and st.try_lock(run_id, "render", settings.hard_time_limit_s):
+            try:
+                if "tracks" not in st.finished_parts(run_id):
+                    _render(run_id, rec, payloads, self.request.hostname)
+            finally:
+                st.unlock(run_id, "render")
+        return "succeeded" if _try_complete(run_id) else "summary done"
     except Exception as exc:  # noqa: BLE001
         log.exception("aggregation of %s failed", run_id)
         st.transition(run_id, "failed", error=problem("Aggregation failed", f"{type(exc).__name__}: {exc}"))

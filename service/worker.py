@@ -52,15 +52,20 @@ app = celery_app
 
 @signals.worker_process_init.connect
 def _warm(**_kw) -> None:
-    """Build the default environment and load the compiled kernel once per pool process."""
+    """Build the default environment, load the compiled kernel and the metrics code once per pool process."""
     import numba
 
     numba.set_num_threads(int(os.environ.get("TUMBLEWEED_NUMBA_THREADS", "1")))
     settings = get_settings()
     if not settings.warm_environment:
         return
+    from sim_core.environment.build import build_environment
     from sim_core.montecarlo import simulate_chunk
     from sim_core.params import from_dict
 
-    simulate_chunk(from_dict({"mission": {"n_rovers": 1, "duration_sols": 0.01}}), 0, 1)
+    from ._sim_adapter import chunk_metrics_partial
+
+    p = from_dict({"mission": {"n_rovers": 1, "duration_sols": 0.05}})
+    # the first chunk of the first run should not pay for imports and compiled-code loading
+    chunk_metrics_partial(simulate_chunk(p, 0, 1), build_environment(p.environment, p.rover.radius_m)[1])
     log.info("worker process %d warm", os.getpid())

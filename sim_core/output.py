@@ -373,7 +373,7 @@ def plot_coverage_map(
     first_visit_sol : array_like, shape (n_lat, n_lon)
         Sol of the first visit of each cell [sol], NaN where never covered; rows south to north.
     lat_edges_deg, lon_edges_deg : array_like
-        Cell edges [deg N], [deg E] (n_lat + 1, n_lon + 1).
+        Cell edges [deg N], [deg E] (n_lat + 1, n_lon + 1), equally spaced.
     title : str
         Figure title.
     dpi : int
@@ -387,8 +387,11 @@ def plot_coverage_map(
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     ax.set_facecolor("0.92")
-    mesh = ax.pcolormesh(np.asarray(lon_edges_deg), np.asarray(lat_edges_deg), v, cmap="viridis", shading="flat")
-    fig.colorbar(mesh, ax=ax, shrink=0.8, pad=0.01).set_label("First visit [sol]")
+    lon_e, lat_e = np.asarray(lon_edges_deg, float), np.asarray(lat_edges_deg, float)
+    # the raster is regular: an image draws in a fraction of the time of a 1.6-million-quad mesh
+    im = ax.imshow(v, extent=(lon_e[0], lon_e[-1], lat_e[0], lat_e[-1]), origin="lower", cmap="viridis",
+                   interpolation="nearest", aspect="auto")
+    fig.colorbar(im, ax=ax, shrink=0.8, pad=0.01).set_label("First visit [sol]")
     _finish_map(fig, ax, path, title, dpi)
 
 

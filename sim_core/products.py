@@ -1,4 +1,5 @@
-"""Result products of a run: statistics JSON, CF trajectories netCDF and the track map PNG."""
+"""Result products of a run: statistics JSON, CF trajectories netCDF, track map, coverage map and
+metrics plots (PNG)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from .metrics.stats import DEFINITIONS, per_rover_table, swarm_statistics
 from .output import plot_track_map, write_json, write_trajectories_netcdf
 from .params import to_dict
 
-__all__ = ["save_products", "PRODUCT_FILES"]
+__all__ = ["save_products", "save_track_products", "save_summary_products", "PRODUCT_FILES", "TRACK_PRODUCTS",
+           "SUMMARY_PRODUCTS"]
 
 MAP_MAX_TRACKS = 1000
 
@@ -23,56 +25,40 @@ PRODUCT_FILES = {"stats": "stats.json", "trajectories": "trajectories.nc", "map"
 COVERAGE_RASTER_DEG = 0.2
 
 
+#: Products that need only the tracks (:func:`save_track_products`) and the rest
+#: (:func:`save_summary_products`), so that a distributed run can write both halves at once.
+TRACK_PRODUCTS = ("trajectories", "map")
+SUMMARY_PRODUCTS = ("stats", "coverage", "plots")
+
+
 def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None,
-                  climate=None, metrics: dict | None = None) -> dict[str, str]:
-    """Write ``stats.json``, ``trajectories.nc`` and ``map.png`` into ``out_dir``.
+                  climate=None, metrics: dict | None = None, coverage=None) -> dict[str, str]:
+    """Write every product of a run into ``out_dir``: ``stats.json``, ``trajectories.nc``,
+    ``map.png``, ``coverage.png`` (when coverage is computed) and ``plots.png``.
 
-    Each file is written atomically; returns {product: path}. The map is drawn over
-    ``terrain`` (the built-in MOLA grid for a uniform environment, which has no relief).
-    ``stats.json`` carries the mission metrics (coverage, reachability, network, power,
-    telemetry) when ``params.metrics.enabled``: ``metrics`` if given, else computed here with
-    ``climate`` (for the dust opacity of the power budget).
+    Each file is written atomically; returns {product: path}. See :func:`save_track_products`
+    and :func:`save_summary_products` for the arguments.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    stats = swarm_statistics(result)
-    p = result.params
-    doc = {"statistics": stats, "parameters": to_dict(p), "seed": p.seed,
-           "wall_time_s": result.wall_time_s, "completed": result.completed,
-           "provenance": result.provenance}
-    if metrics is None and p.metrics.enabled:
-        from .metrics.mission import mission_metrics
-
-        metrics = mission_metrics(result, climate)
-    if metrics is not None:
-        doc["metrics"] = metrics
-    paths = {k: str(out / v) for k, v in PRODUCT_FILES.items()}
-    write_json(paths["stats"], doc)
-    table = per_rover_table(result)
-    units = {"distance_km": "km", "lifetime_sols": "sol", "mean_speed_elapsed_ms": "m s-1",
-             "mean_speed_moving_ms": "m s-1", "max_speed_ms": "m s-1", "moving_fraction": "1"}
-    per_rover = {k: (np.asarray(v, dtype=float), units[k], DEFINITIONS[k]) for k, v in table.items()}
-    per_rover["lat0_deg"] = (result.lat0_deg, "degrees_north", "spawn latitude")
-    per_rover["lon0_deg"] = (result.lon0_deg, "degrees_east", "spawn east longitude")
-    nc_args = dict(
-        path=paths["trajectories"], time_s=result.time_s, lat_deg=result.track_lat_deg, lon_deg=result.track_lon_deg,
-        rover_id=result.rover_index, per_rover=per_rover,
-        global_attrs={"title": "Tumbleweed swarm trajectories", "source": f"sim_core {result.provenance.get('sim_core_version')}",
-                      "parameters_json": json.dumps(to_dict(p), sort_keys=True), "seed": int(p.seed),
-                      "terrain": str(result.provenance.get("terrain")), "climate": str(result.provenance.get("climate"))},
-        start_utc=p.mission.start.utc,
-    )
-    # the netCDF library writes without the GIL: let it run beside the PNG rendering
     from concurrent.futures import ThreadPoolExecutor
 
+    # the netCDF library writes without the GIL: let it run beside the PNG rendering
     with ThreadPoolExecutor(max_workers=1) as pool:
-        nc_job = pool.submit(write_trajectories_netcdf, **nc_args)
-        _draw_pngs(result, paths, terrain, metrics)
+        nc_job = pool.submit(_write_netcdf, result, Path(out_dir) / PRODUCT_FILES["trajectories"])
+        paths = save_track_products(result, out_dir, terrain, netcdf=False)
+        paths.update(save_summary_products(result, out_dir, climate, metrics, coverage))
         nc_job.result()
-    return paths
+    return {k: paths[k] for k in PRODUCT_FILES if k in paths}
 
 
-def _draw_pngs(result, paths: dict, terrain, metrics) -> None:
+def save_track_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None, *,
+                        netcdf: bool = True) -> dict[str, str]:
+    """``trajectories.nc`` (CF-1.8 trajectories) and ``map.png`` (tracks over ``terrain``; the
+    built-in MOLA grid for a uniform environment, which has no relief). Needs only the tracks."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {k: str(out / PRODUCT_FILES[k]) for k in TRACK_PRODUCTS}
+    if netcdf:
+        _write_netcdf(result, paths["trajectories"])
     p = result.params
     relief = terrain if terrain is not None and terrain.height_m.size > 1 else builtin_terrain()
     n = result.track_lat_deg.shape[0]
@@ -84,11 +70,56 @@ def _draw_pngs(result, paths: dict, terrain, metrics) -> None:
                    lon_deg=result.track_lon_deg[shown],
                    title=f"{p.mission.n_rovers} rovers, {p.mission.lifetime.model} lifetime "
                          f"{p.mission.lifetime.mean_sols:g} sols, seed {p.seed}{note}")
+    return paths
+
+
+def save_summary_products(result, out_dir: str | os.PathLike, climate=None, metrics: dict | None = None,
+                          coverage=None) -> dict[str, str]:
+    """``stats.json`` (Table-10 statistics, parameters, seed, provenance and, when
+    ``params.metrics.enabled``, the mission metrics: ``metrics`` if given, else computed here
+    with ``climate`` for the power budget's dust opacity), ``coverage.png`` (when coverage is
+    computed; ``coverage`` is the run's :class:`~sim_core.metrics.coverage.CoveragePartial` if
+    already at hand) and ``plots.png``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    p = result.params
+    doc = {"statistics": swarm_statistics(result), "parameters": to_dict(p), "seed": p.seed,
+           "wall_time_s": result.wall_time_s, "completed": result.completed,
+           "provenance": result.provenance}
+    if metrics is None and p.metrics.enabled:
+        from .metrics.mission import metrics_partial, mission_metrics
+
+        partial = metrics_partial(result, climate)
+        metrics = mission_metrics(result, climate, partial=partial)
+        coverage = coverage if coverage is not None else partial.get("coverage")
+    if metrics is not None:
+        doc["metrics"] = metrics
+    paths = {k: str(out / PRODUCT_FILES[k]) for k in SUMMARY_PRODUCTS}
+    write_json(paths["stats"], doc)
     if p.metrics.enabled and p.metrics.coverage.enabled:
-        _coverage_png(result, paths["coverage"])
+        _coverage_png(result, paths["coverage"], coverage)
     else:
         paths.pop("coverage")
     _plots_png(result, metrics or {}, paths["plots"])
+    return paths
+
+
+def _write_netcdf(result, path) -> None:
+    p = result.params
+    table = per_rover_table(result)
+    units = {"distance_km": "km", "lifetime_sols": "sol", "mean_speed_elapsed_ms": "m s-1",
+             "mean_speed_moving_ms": "m s-1", "max_speed_ms": "m s-1", "moving_fraction": "1"}
+    per_rover = {k: (np.asarray(v, dtype=float), units[k], DEFINITIONS[k]) for k, v in table.items()}
+    per_rover["lat0_deg"] = (result.lat0_deg, "degrees_north", "spawn latitude")
+    per_rover["lon0_deg"] = (result.lon0_deg, "degrees_east", "spawn east longitude")
+    write_trajectories_netcdf(
+        path=str(path), time_s=result.time_s, lat_deg=result.track_lat_deg, lon_deg=result.track_lon_deg,
+        rover_id=result.rover_index, per_rover=per_rover,
+        global_attrs={"title": "Tumbleweed swarm trajectories", "source": f"sim_core {result.provenance.get('sim_core_version')}",
+                      "parameters_json": json.dumps(to_dict(p), sort_keys=True), "seed": int(p.seed),
+                      "terrain": str(result.provenance.get("terrain")), "climate": str(result.provenance.get("climate"))},
+        start_utc=p.mission.start.utc,
+    )
 
 
 def _plots_png(result, metrics: dict, path: str) -> None:
@@ -111,8 +142,9 @@ def _plots_png(result, metrics: dict, path: str) -> None:
                         title=f"{p.mission.n_rovers} rovers, seed {p.seed}")
 
 
-def _coverage_png(result, path: str) -> None:
-    """Raster the HEALPix coverage (first-visit sol per covered pixel) onto a lat/lon grid."""
+def _coverage_png(result, path: str, part=None) -> None:
+    """Raster the HEALPix coverage (first-visit sol per covered pixel) onto a lat/lon grid;
+    ``part`` is the run's coverage partial if already computed."""
     import healpy as hp
 
     from .constants import SOL_S
@@ -120,7 +152,7 @@ def _coverage_png(result, path: str) -> None:
     from .output import plot_coverage_map
 
     cfg = result.params.metrics.coverage
-    part = coverage_partial(result, cfg)
+    part = part if part is not None else coverage_partial(result, cfg)
     lat_e = np.arange(-90.0, 90.0 + 1e-9, COVERAGE_RASTER_DEG)
     lon_e = np.arange(0.0, 360.0 + 1e-9, COVERAGE_RASTER_DEG)
     lat_c, lon_c = 0.5 * (lat_e[1:] + lat_e[:-1]), 0.5 * (lon_e[1:] + lon_e[:-1])

@@ -111,6 +111,53 @@ def test_chunked_run_gives_identical_metrics():
     assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
 
 
+
+def test_metrics_from_chunk_partials_equal_the_unsplit_run(tmp_path):
+    """The service's path: per-rover families computed chunk by chunk (through an .npz file, as
+    between workers), merged in any order, summarised with the network of the merged run:
+    byte-identical JSON to the one-process metrics."""
+    from sim_core.environment.build import build_environment
+    from sim_core.metrics.mission import (merge_metrics_partials, metrics_partial, partial_from_arrays,
+                                          partial_to_arrays)
+    from sim_core.montecarlo import merge_results, simulate, simulate_chunk
+
+    p = from_dict({"mission": {"n_rovers": 7, "duration_sols": 4, "spawn": {"model": "landing_site", "lat_deg": 4.5,
+                                                                           "lon_deg": 135.9, "semi_major_km": 60, "semi_minor_km": 30}},
+                   "metrics": {"reachability": {"targets": [[4.5, 136.0, 30.0], [4.0, 137.0, 10.0]]},
+                               "network": {"comm_range_km": 40.0, "relays": [[4.5, 135.9]]}}})
+    _, climate = build_environment(p.environment, p.rover.radius_m)
+    whole = simulate(p)
+    parts, partials = [], []
+    for i, (a, b) in enumerate(((0, 3), (3, 4), (4, 7))):
+        c = simulate_chunk(p, a, b)
+        parts.append(c)
+        np.savez(tmp_path / f"{i}.npz", **partial_to_arrays(metrics_partial(c, climate)))
+        with np.load(tmp_path / f"{i}.npz") as z:
+            assert not any(z[k].dtype == object for k in z.files)  # loads without pickles
+            partials.append(partial_from_arrays(z))
+    merged = merge_results(parts)
+    got = mission_metrics(merged, climate, partial=merge_metrics_partials(partials[::-1]))
+    want = mission_metrics(whole, climate)
+    assert set(got["timing_s"]) == set(want["timing_s"]) == {"coverage", "reachability", "network", "power",
+                                                              "telemetry"}
+    got.pop("timing_s"), want.pop("timing_s")
+    assert want["reachability"]["targets"][0]["n_reached"] > 0 and want["network"]["n_relays"] == 1
+    assert json.dumps(got, sort_keys=True) == json.dumps(want, sort_keys=True)
+
+
+def test_partials_must_match_the_enabled_families():
+    from sim_core.metrics.mission import merge_metrics_partials, metrics_partial
+
+    r = _swarm()
+    full = metrics_partial(r)
+    no_power = {k: v for k, v in full.items() if k != "power"}
+    with pytest.raises(ValueError, match="power"):
+        mission_metrics(r, partial=no_power)
+    with pytest.raises(ValueError, match="different metric families"):
+        merge_metrics_partials([full, no_power])
+    with pytest.raises(ValueError, match="share rovers"):
+        merge_metrics_partials([full, full])
+
 def test_per_rover_values_can_be_dropped():
     r = _swarm()
     m = dataclasses.replace(r.params.metrics, per_rover_values=False)

@@ -195,3 +195,27 @@ def test_plot_track_map(tmp_path, dataset, dlat):
     img = matplotlib.image.imread(path)
     assert img.ndim == 3 and img.shape[2] in (3, 4) and img.shape[1] > img.shape[0] > 100
     assert [p.name for p in tmp_path.iterdir()] == ["map.png"]
+
+
+def test_coverage_map_puts_cells_where_they_are(tmp_path):
+    """A covered box at 30-40 N, 90-100 E lands at the right place of the axes (north up, east right)."""
+    import matplotlib.image as mpimg
+
+    lat_e, lon_e = np.arange(-90.0, 90.01, 1.0), np.arange(0.0, 360.01, 1.0)
+    first = np.full((180, 360), np.nan)
+    first[120:130, 90:100] = 3.0  # rows south -> north: row 120 is 30-31 N
+    path = tmp_path / "cov.png"
+    output.plot_coverage_map(path, first_visit_sol=first, lat_edges_deg=lat_e, lon_edges_deg=lon_e, title="t")
+    img = mpimg.imread(path)[..., :3]
+    grey = np.all(np.abs(img - 0.92) < 0.01, axis=-1)  # the axes' never-covered background
+    # the axes: rows/columns that are mostly background (antialiased text elsewhere is not)
+    rows = np.flatnonzero(grey.sum(axis=1) > 0.5 * grey.sum(axis=1).max())
+    cols = np.flatnonzero(grey.sum(axis=0) > 0.5 * grey.sum(axis=0).max())
+    top, bottom, left, right = rows.min(), rows.max(), cols.min(), cols.max()
+    box = img[top:bottom + 1, left:right + 1]
+    coloured = (np.ptp(box, axis=-1) > 0.2)  # viridis colours are far from grey
+    r, c = np.nonzero(coloured)
+    assert r.size > 0
+    x = (c.mean() + 0.5) / box.shape[1] * 360.0
+    y = 90.0 - (r.mean() + 0.5) / box.shape[0] * 180.0
+    assert x == pytest.approx(95.0, abs=2.0) and y == pytest.approx(35.0, abs=2.0)

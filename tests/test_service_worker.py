@@ -12,13 +12,13 @@ import redis
 
 from conftest import wait_status
 
+from service.store import json_safe
+
 
 def _single_process(body: dict):
     from sim_core.metrics import swarm_statistics
     from sim_core.montecarlo import simulate
     from sim_core.params import from_dict
-
-    from service.store import json_safe
 
     res = simulate(from_dict(body))
     return res, json.loads(json.dumps(json_safe(swarm_statistics(res))))
@@ -53,6 +53,15 @@ def test_submit_progress_result_equals_single_process(client, worker_settings, t
     out = res.json()
     single, stats = _single_process(body)
     assert out["statistics"] == stats  # chunked on several workers == one process, exactly
+    # mission metrics: per-rover families computed chunk by chunk on the workers, merged: the same
+    from sim_core.environment.build import build_environment
+    from sim_core.metrics.mission import mission_metrics
+
+    _, climate = build_environment(single.params.environment, single.params.rover.radius_m)
+    want = json.loads(json.dumps(json_safe(mission_metrics(single, climate))))
+    got = dict(out["metrics"])
+    assert set(got.pop("timing_s")) == set(want.pop("timing_s")) >= {"coverage", "power", "telemetry", "network"}
+    assert got == want
     assert out["parameters"]["seed"] == 2024 and out["parameters"]["mission"]["n_rovers"] == 14
     assert out["provenance"]["terrain_sha256"] == single.provenance["terrain_sha256"]
     prov = out["provenance"]

@@ -5,6 +5,11 @@ coverage (HEALPix), reachability (when targets are given), network, power (Appel
 ``climate`` supplies the dust opacity, else ``power.tau_fixed``) and telemetry. NaN and
 infinities become ``None`` so the output is strict JSON.
 
+The per-rover families (all but the network) split into a *partial* per set of rovers
+(:func:`metrics_partial`) that merges exactly (:func:`merge_metrics_partials`) and a summary,
+so a run split into chunks can compute them beside the kernel, in parallel, and get the same
+numbers as the unsplit run.
+
 ``synthetic_result`` builds a :class:`~sim_core.montecarlo.SwarmResult` from given tracks, for
 held-out test tracks and for metrics on trajectories produced elsewhere.
 """
@@ -19,7 +24,8 @@ import numpy as np
 
 from .config import check_metrics_config
 
-__all__ = ["mission_metrics", "synthetic_result", "to_jsonable"]
+__all__ = ["mission_metrics", "metrics_partial", "merge_metrics_partials", "partial_to_arrays", "partial_from_arrays",
+           "synthetic_result", "to_jsonable", "PARTIAL_FAMILIES"]
 
 
 def to_jsonable(x: Any) -> Any:
@@ -40,33 +46,125 @@ def to_jsonable(x: Any) -> Any:
     return x
 
 
-def mission_metrics(result, climate=None) -> dict:
+#: Families computed rover by rover: each chunk of a run computes their partials, which merge
+#: exactly (:func:`merge_metrics_partials`); only the network needs all rovers at once.
+PARTIAL_FAMILIES = ("coverage", "reachability", "power", "telemetry")
+
+
+def _families(cfg) -> list[str]:
+    on = {"coverage": cfg.coverage.enabled, "reachability": bool(cfg.reachability.targets),
+          "power": cfg.power.enabled, "telemetry": cfg.telemetry.enabled}
+    return [f for f in PARTIAL_FAMILIES if on[f]]
+
+
+def metrics_partial(result, climate=None) -> dict:
+    """Partials of the per-rover metric families enabled in ``result.params.metrics`` for the
+    rovers of ``result`` (a whole run or one chunk of it): ``{family: partial, "timing_s": {...}}``.
+    ``climate`` supplies the power budget's dust opacity."""
+    from .coverage import coverage_partial
+    from .power import power_partial
+    from .reachability import reachability_partial
+    from .telemetry import telemetry_partial
+
+    cfg = check_metrics_config(result.params.metrics)
+    fns = {"coverage": lambda: coverage_partial(result, cfg.coverage),
+           "reachability": lambda: reachability_partial(result, cfg.reachability),
+           "power": lambda: power_partial(result, cfg.power, climate),
+           "telemetry": lambda: telemetry_partial(result, cfg.telemetry, cfg.network)}
+    out: dict[str, Any] = {"timing_s": {}}
+    for name in _families(cfg) if cfg.enabled else []:
+        w = time.perf_counter()
+        out[name] = fns[name]()
+        out["timing_s"][name] = time.perf_counter() - w
+    return out
+
+
+def merge_metrics_partials(parts: list[dict]) -> dict:
+    """Exact union of :func:`metrics_partial` results of disjoint rover sets (any order);
+    ``timing_s`` adds up (CPU time spent, wherever it was spent)."""
+    from .coverage import merge_coverage
+    from .power import merge_power
+    from .reachability import merge_reachability
+    from .telemetry import merge_telemetry
+
+    if not parts:
+        raise ValueError("merge_metrics_partials needs at least one partial")
+    merge = {"coverage": merge_coverage, "reachability": merge_reachability, "power": merge_power,
+             "telemetry": merge_telemetry}
+    names = [f for f in PARTIAL_FAMILIES if f in parts[0]]
+    if any([f for f in PARTIAL_FAMILIES if f in p] != names for p in parts):
+        raise ValueError("metrics partials were computed for different metric families")
+    out: dict[str, Any] = {f: merge[f]([p[f] for p in parts]) for f in names}
+    out["timing_s"] = {f: float(sum(p.get("timing_s", {}).get(f, 0.0) for p in parts)) for f in names}
+    return out
+
+
+def partial_to_arrays(partial: dict) -> dict[str, np.ndarray]:
+    """Flatten a metrics partial into ``{"family.key": array}`` (for an ``.npz`` file: no pickles)."""
+    import dataclasses
+
+    flat = {}
+    for fam, part in partial.items():
+        d = dataclasses.asdict(part) if dataclasses.is_dataclass(part) else part
+        for k, v in d.items():
+            flat[f"{fam}.{k}"] = np.asarray(v)
+    return flat
+
+
+def partial_from_arrays(arrays) -> dict:
+    """Inverse of :func:`partial_to_arrays` (accepts an open ``np.load`` archive or a dict)."""
+    from .coverage import CoveragePartial
+
+    out: dict[str, dict] = {}
+    for key in arrays:
+        fam, _, k = key.partition(".")
+        if fam in PARTIAL_FAMILIES or fam == "timing_s":
+            out.setdefault(fam, {})[k] = np.asarray(arrays[key])
+    if "coverage" in out:
+        c = out["coverage"]
+        out["coverage"] = CoveragePartial(**{**c, "nside": int(c["nside"]), "radius_rad": float(c["radius_rad"])})
+    out["timing_s"] = {k: float(v) for k, v in out.get("timing_s", {}).items()}
+    return out
+
+
+def mission_metrics(result, climate=None, partial: dict | None = None) -> dict:
     """Compute every metric configured in ``result.params.metrics``; returns a JSON-able dict
-    with one key per family plus ``timing_s`` (wall time per family)."""
-    from .coverage import coverage_metrics
+    with one key per family plus ``timing_s`` (wall time per family).
+
+    ``partial`` is the merged :func:`metrics_partial` of all rovers of ``result`` when it was
+    computed elsewhere (the service computes it chunk by chunk, beside the kernel); without it,
+    it is computed here. Either way the numbers are the same."""
+    from .coverage import coverage_summary
     from .network import network_metrics
-    from .power import power_metrics
-    from .reachability import reachability_metrics
-    from .telemetry import telemetry_metrics
+    from .power import _tau_description, power_summary
+    from .reachability import reachability_summary
+    from .telemetry import telemetry_summary
 
     cfg = check_metrics_config(result.params.metrics)
     out: dict[str, Any] = {"enabled": cfg.enabled}
     if not cfg.enabled:
         return out
+    if partial is None:
+        partial = metrics_partial(result, climate)
+    missing = [f for f in _families(cfg) if f not in partial]
+    if missing:
+        raise ValueError(f"metrics partial lacks the enabled families {missing}")
     out["n_rovers"] = int(np.asarray(result.track_lat_deg).shape[0])
     out["n_track_samples"] = int(len(result.time_s))
+    t_end = float(result.time_s[-1]) if len(result.time_s) else 0.0
+    R = result.params.planet.radius_m
+    summaries = {"coverage": lambda p: coverage_summary(p, cfg.coverage, t_end, R),
+                 "reachability": lambda p: reachability_summary(p, cfg.reachability, t_end),
+                 "network": lambda p: network_metrics(result, cfg.network),
+                 "power": lambda p: power_summary(p, cfg.power, _tau_description(cfg.power, climate)),
+                 "telemetry": lambda p: telemetry_summary(p, cfg.telemetry, cfg.network)}
     timing = {}
-    jobs = [("coverage", cfg.coverage.enabled, lambda: coverage_metrics(result, cfg.coverage)),
-            ("reachability", bool(cfg.reachability.targets), lambda: reachability_metrics(result, cfg.reachability)),
-            ("network", cfg.network.enabled, lambda: network_metrics(result, cfg.network)),
-            ("power", cfg.power.enabled, lambda: power_metrics(result, cfg.power, climate)),
-            ("telemetry", cfg.telemetry.enabled, lambda: telemetry_metrics(result, cfg.telemetry, cfg.network))]
-    for name, on, fn in jobs:
-        if not on:
+    for name in ("coverage", "reachability", "network", "power", "telemetry"):
+        if name not in _families(cfg) and not (name == "network" and cfg.network.enabled):
             continue
         w = time.perf_counter()
-        out[name] = fn()
-        timing[name] = time.perf_counter() - w
+        out[name] = summaries[name](partial.get(name))
+        timing[name] = time.perf_counter() - w + partial.get("timing_s", {}).get(name, 0.0)
     out["timing_s"] = timing
     if not cfg.per_rover_values:
         out = _drop_per_rover(out)

@@ -68,62 +68,127 @@ def snapshot_indices(time_s: np.ndarray, interval_s: float) -> np.ndarray:
     return np.arange(0, len(time_s), step)
 
 
-def network_metrics(result, cfg: NetworkConfig | None = None) -> dict:
-    """Network time series and per-rover connectivity of a SwarmResult (module docstring)."""
+BATCH_NODES = 500_000  # nodes per k-d tree batch: bounds memory for large swarms
+BATCH_PAIRS = 10_000_000  # possible pairs (sum of n (n - 1) / 2) per batch: bounds the pair list
+
+
+def _batch_nodes(lat, lon, alive_s, idx, rv, s0, s1):
+    """Nodes of snapshots s0..s1-1 stacked as (x, y, z, 4 * snapshot): per snapshot the alive
+    rovers in index order, then the relays. Also returns each rover node's snapshot (in batch)
+    and rover index, the node indices of rovers and relays, and the snapshot offsets."""
+    n_rel = rv.shape[0]
+    sa, rov = np.nonzero(alive_s[:, s0:s1].T)  # grouped by snapshot, rover order within
+    mb = np.bincount(sa, minlength=s1 - s0)
+    off = np.concatenate([[0], np.cumsum(mb + n_rel)])
+    first = np.cumsum(mb) - mb
+    rnode = off[sa] + np.arange(sa.size) - first[sa]
+    lnode = ((off[:-1] + mb)[:, None] + np.arange(n_rel)).ravel()
+    pts = np.empty((off[-1], 4))
+    pts[rnode, :3] = latlon_to_vec(lat[rov, idx[s0 + sa]], lon[rov, idx[s0 + sa]]).reshape(-1, 3)
+    pts[lnode, :3] = np.tile(rv, (s1 - s0, 1))
+    # Chords are <= 2, so nothing within range or nearest can cross snapshots 4 apart.
+    pts[:, 3] = np.repeat(np.arange(s1 - s0) * 4.0, mb + n_rel)
+    return pts, sa, rov, rnode, lnode, off
+
+
+def network_metrics(result, cfg: NetworkConfig | None = None, *, batch_nodes: int | None = None) -> dict:
+    """Network time series and per-rover connectivity of a SwarmResult (module docstring).
+
+    ``batch_nodes`` caps the nodes per k-d tree batch (default ``BATCH_NODES``); results do not
+    depend on it."""
     cfg = cfg if cfg is not None else result.params.metrics.network
     R = result.params.planet.radius_m
     rng = cfg.comm_range_km * 1e3 / R
+    chord = 2.0 * math.sin(min(rng, math.pi) / 2.0) * (1 + 1e-12)  # as in disk_graph
     t, lat, lon, alive = track_arrays(result)
     relays = np.array(cfg.relays, dtype=float).reshape(-1, 2)
     rv = latlon_to_vec(relays[:, 0], relays[:, 1]) if relays.size else np.zeros((0, 3))
     n_rel = rv.shape[0]
     idx = snapshot_indices(t, cfg.sample_interval_s)
-    n = lat.shape[0]
-    has_nb = np.zeros(n)
-    n_alive_snaps = np.zeros(n)
-    ser = {k: [] for k in ("n_alive", "n_components", "largest_component_fraction", "fraction_with_neighbour",
-                           "fraction_connected_to_relay", "lambda2", "median_nearest_km")}
-    for k in idx:
-        a = np.flatnonzero(alive[:, k])
-        m = a.size
-        vecs = np.concatenate([latlon_to_vec(lat[a, k], lon[a, k]).reshape(-1, 3), rv])
-        tree = cKDTree(vecs) if vecs.shape[0] >= 2 else None
-        adj = disk_graph(vecs, rng, tree)
-        deg = np.asarray(adj.sum(axis=1)).ravel()
-        ncomp, labels = connected_components(adj, directed=False) if vecs.shape[0] else (0, np.zeros(0, int))
-        rl = labels[:m]
-        n_alive_snaps[a] += 1
-        has_nb[a] += deg[:m] > 0
-        if m:
-            sizes = np.bincount(rl)
-            largest = sizes.max() / m
-            nb = float(np.mean(deg[:m] > 0))
-            if n_rel:
-                relay_comps = np.unique(labels[m:])
-                to_relay = float(np.mean(np.isin(rl, relay_comps)))
-            else:
-                to_relay = float("nan")
+    n, S = lat.shape[0], idx.size
+    alive_s = alive[:, idx]
+    m_s = alive_s.sum(axis=0)  # alive rovers per snapshot
+    nn_s = m_s + n_rel  # nodes per snapshot
+    n_alive_snaps = alive_s.sum(axis=1)
+    has_nb = np.zeros(n, dtype=np.int64)
+    ncomp = np.zeros(S, dtype=np.int64)
+    largest, nb, to_relay, lam, med = (np.full(S, np.nan) for _ in range(5))
+    # Batches of whole snapshots, bounded in nodes and in possible pairs (a dense cluster lists
+    # them all); at least one snapshot each, so a huge swarm falls back to one per batch.
+    cum_nodes = np.concatenate([[0], np.cumsum(nn_s)])
+    cum_pairs = np.concatenate([[0], np.cumsum(nn_s * (nn_s - 1) // 2)])
+    max_nodes = BATCH_NODES if batch_nodes is None else batch_nodes
+    s0 = 0
+    while s0 < S:
+        s1 = min(np.searchsorted(cum_nodes, cum_nodes[s0] + max_nodes, side="right"),
+                 np.searchsorted(cum_pairs, cum_pairs[s0] + BATCH_PAIRS, side="right")) - 1
+        s1 = max(s0 + 1, int(s1))
+        pts, sa, rov, rnode, lnode, off = _batch_nodes(lat, lon, alive_s, idx, rv, s0, s1)
+        sl = slice(s0, s1)
+        B, mb, nnb, N = s1 - s0, m_s[sl], nn_s[sl], len(pts)
+        s0 = s1
+        if N == 0:
+            continue
+        # Sliding-midpoint tree: faster to build and query here; distances are exact either way.
+        tree = cKDTree(pts, balanced_tree=False)
+        live = mb > 0
+        # Nearest other node of each rover; a rover alone in its snapshot finds one >= 4 away
+        # (another snapshot) or none (inf): such snapshots get NaN, as with < 2 nodes before.
+        dd = tree.query(pts[rnode], k=2)[0][:, 1] if rnode.size else np.zeros(0)
+        km = 2 * np.arcsin(np.clip(dd / 2, 0, 1)) * R / 1e3
+        first = np.cumsum(mb) - mb
+        ok = live & (nnb >= 2)
+        for m in np.unique(mb[ok]):  # snapshots with m rovers as rows of one (k, m) array
+            g = np.flatnonzero(ok & (mb == m))
+            lo, hi = (m - 1) // 2, m // 2
+            v = np.partition(km[first[g][:, None] + np.arange(m)], [lo, hi], axis=1)
+            med[s0 - B + g] = (v[:, lo] + v[:, hi]) / 2  # as np.median: mean of the middle two (or the middle one)
+        # Only rovers with their nearest node in range, and relays, can be linked: list pairs among
+        # those alone (same test, far fewer nodes in a sparse swarm).
+        sub = np.concatenate([rnode[dd <= chord * (1 + 1e-9)], lnode])
+        if sub.size == N:
+            pairs = tree.query_pairs(chord, output_type="ndarray")
+        elif sub.size >= 2:
+            pairs = sub[cKDTree(pts[sub], balanced_tree=False).query_pairs(chord, output_type="ndarray")]
         else:
-            largest = nb = to_relay = float("nan")
-        if tree is not None and m:
-            dd, _ = tree.query(vecs[:m], k=2)
-            med = float(np.median(2 * np.arcsin(np.clip(dd[:, 1] / 2, 0, 1)) * R / 1e3))
-        else:
-            med = float("nan")
-        nn = vecs.shape[0]
-        if nn < 2:
-            lam = float("nan")
-        elif ncomp > 1:
-            lam = 0.0  # lambda_2 = 0 exactly for a disconnected graph (Fiedler 1973)
-        else:
-            lam = algebraic_connectivity(adj) if nn <= cfg.max_nodes_lambda2 else float("nan")
-        for key, val in (("n_alive", m), ("n_components", ncomp), ("largest_component_fraction", largest),
-                         ("fraction_with_neighbour", nb), ("fraction_connected_to_relay", to_relay),
-                         ("lambda2", lam), ("median_nearest_km", med)):
-            ser[key].append(val)
+            pairs = np.zeros((0, 2), dtype=np.intp)
+        i, j = pairs[:, 0], pairs[:, 1]
+        adj = sparse.csr_matrix((np.ones(2 * i.size), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(N, N))
+        nc, labels = connected_components(adj, directed=False)
+        comp_snap = np.empty(nc, dtype=np.int64)  # components never span snapshots
+        node_snap = np.repeat(np.arange(B), nnb)
+        comp_snap[labels] = node_snap
+        nc_b = np.bincount(comp_snap, minlength=B)
+        ncomp[sl] = nc_b
+        linked = np.zeros(N, dtype=bool)
+        linked[pairs.ravel()] = True
+        rl, rlinked = labels[rnode], linked[rnode]
+        has_nb += np.bincount(rov[rlinked], minlength=n)
+        big = np.zeros(B, dtype=np.int64)
+        np.maximum.at(big, comp_snap, np.bincount(rl, minlength=nc))  # rovers in the largest component
+        largest[sl][live] = big[live] / mb[live]
+        nb[sl][live] = np.bincount(sa[rlinked], minlength=B)[live] / mb[live]
+        if n_rel:
+            relay_comp = np.zeros(nc, dtype=bool)
+            relay_comp[labels[lnode]] = True
+            to_relay[sl][live] = np.bincount(sa[relay_comp[rl]], minlength=B)[live] / mb[live]
+        lam_b = lam[sl]
+        lam_b[(nnb >= 2) & (nc_b > 1)] = 0.0  # lambda_2 = 0 exactly for a disconnected graph (Fiedler 1973)
+        conn = np.flatnonzero((nc_b == 1) & (nnb >= 2) & (nnb <= cfg.max_nodes_lambda2))
+        if conn.size:
+            # Each connected snapshot's own dense adjacency (alive rovers by index, then relays).
+            order = np.argsort(node_snap[i], kind="stable")
+            cut = np.searchsorted(node_snap[i][order], np.arange(B + 1))
+            for k in conn:
+                a = np.zeros((nnb[k], nnb[k]))
+                e = order[cut[k]:cut[k + 1]]
+                a[i[e] - off[k], j[e] - off[k]] = a[j[e] - off[k], i[e] - off[k]] = 1.0
+                lam_b[k] = algebraic_connectivity(a)
     with np.errstate(invalid="ignore", divide="ignore"):
-        per_rover = np.where(n_alive_snaps > 0, has_nb / n_alive_snaps, np.nan)
-    arr = {k: np.asarray(v, dtype=float) for k, v in ser.items()}
+        per_rover = np.where(n_alive_snaps > 0, has_nb.astype(float) / n_alive_snaps, np.nan)
+    arr = {"n_alive": m_s.astype(float), "n_components": ncomp.astype(float), "largest_component_fraction": largest,
+           "fraction_with_neighbour": nb, "fraction_connected_to_relay": to_relay, "lambda2": lam,
+           "median_nearest_km": med}
     live = arr["n_alive"] > 0
     lam = arr["lambda2"]
     return {

@@ -49,7 +49,7 @@ from .reachability import wilson_interval
 __all__ = ["ECCENTRICITY", "OBLIQUITY_DEG", "LS_PERIHELION_DEG", "NET_FLUX_COEFFS",
            "toa_flux", "declination_deg", "cos_zenith", "net_flux", "global_horizontal",
            "beam_normal", "irradiance_components", "cell_irradiance", "daily_insolation_h",
-           "interpolate_climate", "power_metrics"]
+           "interpolate_climate", "power_metrics", "power_partial", "merge_power", "power_summary"]
 
 #: Mars orbital eccentricity used by Appelbaum & Flood [-].
 ECCENTRICITY = 0.093377
@@ -121,14 +121,16 @@ def net_flux(z_deg, tau, albedo) -> np.ndarray:
 def irradiance_components(cosz, ls_deg, tau, albedo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(G_h, G_b normal, G_dh) [W m^-2] for cos z (zero where the sun is down)."""
     cosz = np.asarray(cosz, float)
-    up = cosz > 0
-    c = np.where(up, cosz, 1.0)
+    shape = np.broadcast_shapes(cosz.shape, np.shape(ls_deg), np.shape(tau), np.shape(albedo))
+    up = np.broadcast_to(cosz > 0, shape)
+    gh, gb, gdh = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    # only the daylit samples (about half of a track) go through the net-flux polynomial
+    c, ls, tu, al = (np.broadcast_to(np.asarray(x, float), shape)[up] for x in (cosz, ls_deg, tau, albedo))
     z = np.degrees(np.arccos(np.clip(c, -1, 1)))
-    gob = toa_flux(ls_deg)
-    al = np.asarray(albedo, float)
-    gh = np.where(up, gob * c * net_flux(z, tau, al) / (1.0 - al), 0.0)
-    gb = np.where(up, gob * np.exp(-np.clip(np.asarray(tau, float), 0, None) / c), 0.0)
-    gdh = np.maximum(gh - gb * np.where(up, c, 0.0), 0.0)
+    gob = toa_flux(ls)
+    gh[up] = gob * c * net_flux(z, tu, al) / (1.0 - al)
+    gb[up] = gob * np.exp(-np.clip(tu, 0, None) / c)
+    gdh[up] = np.maximum(gh[up] - gb[up] * c, 0.0)
     return gh, gb, gdh
 
 
@@ -185,9 +187,23 @@ def _groups_stats(key: np.ndarray, vals: dict[str, np.ndarray], nkeys: int) -> d
     return {k: np.bincount(key, weights=v, minlength=nkeys) for k, v in vals.items()}
 
 
-def power_metrics(result, cfg: PowerConfig | None = None, climate=None, chunk: int = 128) -> dict:
-    """Power budget of every rover along its track (module docstring); rovers are processed in
-    chunks of ``chunk`` to bound memory (each rover's numbers depend on its own track only)."""
+def _tau_description(cfg: PowerConfig, climate) -> str:
+    if cfg.tau_source == "climate" and climate is not None:
+        return f"climate: {getattr(climate, 'name', '')}"
+    return "fixed" if cfg.tau_source == "fixed" else "fixed (no climate given)"
+
+
+#: Keys of a power partial that hold one value per rover (ordered like ``rover_index``).
+_POWER_PER_ROVER = ("rover_index", "tau_sum", "tau_cnt", "peak_w")
+
+
+def power_partial(result, cfg: PowerConfig | None = None, climate=None, chunk: int = 128) -> dict:
+    """The rover-local part of the power budget of the rovers of ``result`` (a run or one chunk
+    of it): per rover-sol energies, per-night battery needs and per-rover dust-opacity sums, all
+    keyed by the global rover index. Every number depends on one rover's track only, so
+    :func:`merge_power` of the partials of disjoint rover sets equals the partial of their union
+    exactly; :func:`power_summary` turns it into the budget. Rovers are processed in blocks of
+    ``chunk`` to bound memory."""
     cfg = cfg if cfg is not None else result.params.metrics.power
     t, lat, lon, alive = track_arrays(result)
     n, m = lat.shape
@@ -198,29 +214,57 @@ def power_metrics(result, cfg: PowerConfig | None = None, climate=None, chunk: i
     ls = np.asarray(marstime.mars_ls_deg(days))
     ut = np.asarray(marstime.true_solar_time_prime_meridian_h(days))
     use_climate = cfg.tau_source == "climate" and climate is not None
-    if use_climate:
-        tau_desc = f"climate: {getattr(climate, 'name', '')}"
-    else:
-        tau_desc = "fixed" if cfg.tau_source == "fixed" else "fixed (no climate given)"
     prop = np.asarray(getattr(result, "propulsion_energy_j", np.zeros(n)), float).reshape(-1)
     prop = prop if prop.size == n else np.zeros(n)
+    rover_index = np.asarray(result.rover_index, dtype=np.int64)
     parts = []
     for s0 in range(0, n, chunk):
         sl = slice(s0, min(n, s0 + chunk))
         d = _budget_chunk(lat[sl], lon[sl], alive[sl], prop[sl], t, days, ls, ut, cfg,
                           climate if use_climate else None)
-        d["rs_rover"] += s0
-        d["b_rover"] += s0
+        d["rs_rover"] = rover_index[sl][d["rs_rover"]]
+        d["b_rover"] = rover_index[sl][d["b_rover"]]
         parts.append(d)
-    cat = {k: np.concatenate([d[k] for d in parts]) for k in ("rs_gen", "rs_load", "rs_rover", "rs_sol",
-                                                              "battery", "b_rover")}
-    rs_gen, rs_load, rs_rover, rs_sol = cat["rs_gen"], cat["rs_load"], cat["rs_rover"], cat["rs_sol"]
-    rs_margin = rs_gen - rs_load
-    battery, b_rover = cat["battery"], cat["b_rover"]
-    tau_sum = sum(d["tau_sum"] for d in parts)
-    tau_cnt = sum(d["tau_cnt"] for d in parts)
-    peak_w = max(d["peak"] for d in parts)
+    out = {k: np.concatenate([d[k] for d in parts]) for k in parts[0]}
+    out["rover_index"] = rover_index
+    return out
 
+
+def merge_power(parts: list[dict]) -> dict:
+    """Exact union of power partials of disjoint rover sets (any order)."""
+    if not parts:
+        raise ValueError("merge_power needs at least one partial")
+    idx = np.concatenate([p["rover_index"] for p in parts])
+    if np.unique(idx).size != idx.size:
+        raise ValueError("power partials share rovers")
+    order = np.argsort(idx, kind="stable")
+    out = {k: np.concatenate([p[k] for p in parts])[order] for k in _POWER_PER_ROVER}
+    # entries of a rover stay in sol order: a stable sort by rover reproduces the unsplit order
+    for keys, rover in ((("rs_gen", "rs_load", "rs_rover", "rs_sol"), "rs_rover"), (("battery", "b_rover"), "b_rover")):
+        cat = {k: np.concatenate([p[k] for p in parts]) for k in keys}
+        o = np.argsort(cat[rover], kind="stable")
+        out.update({k: v[o] for k, v in cat.items()})
+    return out
+
+
+def power_metrics(result, cfg: PowerConfig | None = None, climate=None, chunk: int = 128) -> dict:
+    """Power budget of every rover along its track (module docstring); ``climate`` supplies the
+    dust opacity (else ``cfg.tau_fixed``)."""
+    cfg = cfg if cfg is not None else result.params.metrics.power
+    return power_summary(power_partial(result, cfg, climate, chunk), cfg, _tau_description(cfg, climate))
+
+
+def power_summary(part: dict, cfg: PowerConfig, tau_source: str) -> dict:
+    """The power budget (module docstring) from a (merged) :func:`power_partial`;
+    ``tau_source`` describes where the dust opacity came from."""
+    n = int(part["rover_index"].size)
+    pos = {k: np.searchsorted(part["rover_index"], part[k]) for k in ("rs_rover", "b_rover")}
+    rs_gen, rs_load, rs_rover, rs_sol = part["rs_gen"], part["rs_load"], pos["rs_rover"], part["rs_sol"]
+    rs_margin = rs_gen - rs_load
+    battery, b_rover = part["battery"], pos["b_rover"]
+    tau_sum = float(part["tau_sum"].sum())
+    tau_cnt = int(part["tau_cnt"].sum())
+    peak_w = float(part["peak_w"].max()) if n else -math.inf
     neg = int(np.sum(rs_margin < 0))
     nrs = int(rs_margin.size)
     lo, hi = wilson_interval(neg, nrs)
@@ -255,7 +299,7 @@ def power_metrics(result, cfg: PowerConfig | None = None, climate=None, chunk: i
         "definition": "Appelbaum & Flood G_h with Pollack's net-flux polynomial; per rover and complete local sol "
                       "(midnight to midnight LTST): energy generated, load energy and margin [Wh]; battery per "
                       "night = maximum drawdown of the energy balance from local noon to noon [Wh]",
-        "orientation": cfg.orientation, "tau_source": tau_desc,
+        "orientation": cfg.orientation, "tau_source": tau_source,
         "tau_mean": tau_sum / tau_cnt if tau_cnt else float("nan"),
         "peak_power_w": peak_w if tau_cnt else float("nan"),
         "rover_sols": nrs,
@@ -344,8 +388,9 @@ def _budget_chunk(lat, lon, alive, prop_j, t, days, ls, ut, cfg: PowerConfig, cl
 
     return {"rs_gen": rs_gen, "rs_load": rs_load, "rs_rover": rs_rover, "rs_sol": rs_sol,
             "battery": battery, "b_rover": b_rover,
-            "tau_sum": float(np.sum(tau[alive])), "tau_cnt": int(alive.sum()),
-            "peak": float(p_w[alive].max()) if alive.any() else -math.inf}
+            # per rover, so that totals over rovers do not depend on how rovers were split
+            "tau_sum": np.where(alive, tau, 0.0).sum(axis=1), "tau_cnt": alive.sum(axis=1).astype(np.int64),
+            "peak_w": np.where(alive, p_w, -np.inf).max(axis=1)}
 
 
 def _ffill(a: np.ndarray) -> np.ndarray:

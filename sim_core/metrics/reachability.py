@@ -23,7 +23,8 @@ from ..constants import SOL_S
 from .config import ReachabilityConfig
 from .coverage import _summary, latlon_to_vec, track_arrays
 
-__all__ = ["Z95", "wilson_interval", "quantile_ci", "first_arrival", "reachability_metrics"]
+__all__ = ["Z95", "wilson_interval", "quantile_ci", "first_arrival", "reachability_metrics", "reachability_partial",
+           "merge_reachability", "reachability_summary"]
 
 #: Two-sided 95 % standard normal quantile.
 Z95 = 1.959963984540054
@@ -154,16 +155,46 @@ def _target_summary(t_arr: np.ndarray, dmin: np.ndarray, n_rovers: int, t_end: f
     }
 
 
+def reachability_partial(result, cfg: ReachabilityConfig | None = None) -> dict:
+    """Per-target first-arrival times [s] and closest approaches [km] of the rovers of ``result``
+    (a run or one chunk of it): ``{"rover_index": (n,), "t_arr": (n_targets, n), "dmin": (n_targets, n)}``;
+    :func:`merge_reachability` of disjoint rover sets is exact."""
+    cfg = cfg if cfg is not None else result.params.metrics.reachability
+    n = int(np.asarray(result.track_lat_deg).shape[0])
+    t_arr, dmin = np.full((len(cfg.targets), n), np.nan), np.full((len(cfg.targets), n), np.nan)
+    for i, (la, lo, rad) in enumerate(cfg.targets):
+        t_arr[i], dmin[i] = first_arrival(result, la, lo, rad)
+    return merge_reachability([{"rover_index": np.asarray(result.rover_index, dtype=np.int64),
+                                "t_arr": t_arr, "dmin": dmin}])
+
+
+def merge_reachability(parts: list[dict]) -> dict:
+    """Exact union of reachability partials of disjoint rover sets (any order)."""
+    if not parts:
+        raise ValueError("merge_reachability needs at least one partial")
+    idx = np.concatenate([p["rover_index"] for p in parts])
+    if np.unique(idx).size != idx.size:
+        raise ValueError("reachability partials share rovers")
+    order = np.argsort(idx, kind="stable")
+    return {"rover_index": idx[order], **{k: np.concatenate([p[k] for p in parts], axis=1)[:, order]
+                                          for k in ("t_arr", "dmin")}}
+
+
 def reachability_metrics(result, cfg: ReachabilityConfig | None = None) -> dict:
     """Per-target reachability summary (see the module docstring); ``targets`` is a list."""
     cfg = cfg if cfg is not None else result.params.metrics.reachability
-    n = int(np.asarray(result.track_lat_deg).shape[0])
     t_end = float(result.time_s[-1]) if len(result.time_s) else 0.0
+    return reachability_summary(reachability_partial(result, cfg), cfg, t_end)
+
+
+def reachability_summary(part: dict, cfg: ReachabilityConfig, t_end_s: float) -> dict:
+    """Per-target reachability summary from a (merged) :func:`reachability_partial`; ``t_end_s`` is
+    the end of the run's time axis [s] (the CDF's range)."""
+    n = int(part["rover_index"].size)
     out = []
     for i, (la, lo, rad) in enumerate(cfg.targets):
-        t_arr, dmin = first_arrival(result, la, lo, rad)
         d = {"name": f"target_{i}", "lat_deg": la, "lon_deg": lo, "radius_km": rad}
-        d.update(_target_summary(t_arr, dmin, n, t_end, cfg.cdf_step_sols * SOL_S))
+        d.update(_target_summary(part["t_arr"][i], part["dmin"][i], n, t_end_s, cfg.cdf_step_sols * SOL_S))
         out.append(d)
     return {"definition": "a rover reaches a target when its path comes within radius_km of the site; "
                           "intervals: Wilson 95 % for fractions, normal for the mean arrival time, "

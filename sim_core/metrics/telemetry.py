@@ -24,13 +24,15 @@ from __future__ import annotations
 import math
 import warnings
 
+import numba as nb
 import numpy as np
 
 from .. import marstime
 from .config import NetworkConfig, TelemetryConfig
 from .coverage import _summary, great_circle_distance_rad, latlon_to_vec, track_arrays
 
-__all__ = ["telemetry_metrics", "nearest_relay_km", "pass_counts"]
+__all__ = ["telemetry_metrics", "telemetry_partial", "merge_telemetry", "telemetry_summary", "nearest_relay_km",
+           "pass_counts"]
 
 
 def nearest_relay_km(lat, lon, relays, planet_radius_m: float, chunk: int = 256) -> np.ndarray:
@@ -76,6 +78,28 @@ def _hist_quantile(hist: np.ndarray, q: float, width: float) -> float:
     return float((b + (target - prev) / hist[b]) * width)
 
 
+@nb.njit(cache=True)
+def _storage(gen, cap, limit):
+    """On-board storage recursion (module docstring) per rover: (returned, lost, high-water, backlog)
+    [bit]. Compiled: it is sequential in time, and a Python loop over samples costs the same for
+    4 rovers as for 4000, which made small chunks slow."""
+    n, m = gen.shape
+    returned, lost, high, backlog = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    for i in range(n):
+        b = 0.0
+        for k in range(1, m):
+            b += gen[i, k]
+            if limit > 0 and b > limit:
+                lost[i] += b - limit
+                b = limit
+            high[i] = max(high[i], b)
+            d = min(b, cap[i, k])
+            returned[i] += d
+            b -= d
+        backlog[i] = b
+    return returned, lost, high, backlog
+
+
 def _telemetry_chunk(lat, lon, alive, t, ut_unw, cfg: TelemetryConfig, relays, R: float) -> dict:
     """Storage simulation for a block of rovers; returns per-rover arrays and relay-link sums."""
     n, m = lat.shape
@@ -99,21 +123,7 @@ def _telemetry_chunk(lat, lon, alive, t, ut_unw, cfg: TelemetryConfig, relays, R
     in_range = np.isfinite(relay_d) & (relay_d <= cfg.relay_range_km)
     cap = np.where(step_alive, cap + np.where(in_range, cfg.relay_rate_bits_per_s * dt, 0.0), 0.0)
 
-    B = np.zeros(n)
-    high = np.zeros(n)
-    lost = np.zeros(n)
-    returned = np.zeros(n)
-    limit = cfg.storage_capacity_bits
-    for k in range(1, m):
-        B += gen[:, k]
-        if limit > 0:
-            over = np.maximum(B - limit, 0.0)
-            lost += over
-            B -= over
-        np.maximum(high, B, out=high)
-        d = np.minimum(B, cap[:, k])
-        returned += d
-        B -= d
+    returned, lost, high, B = _storage(gen, cap, float(cfg.storage_capacity_bits))
     out = {"generated": gen.sum(axis=1), "returned": returned, "lost": lost, "high": high, "backlog": B,
            "life_h": np.where(alive.any(axis=1), (alive.sum(axis=1) - 1) * dt / 3600.0, 0.0),
            "dist_km": ds.sum(axis=1) / 1e3}
@@ -126,20 +136,24 @@ def _telemetry_chunk(lat, lon, alive, t, ut_unw, cfg: TelemetryConfig, relays, R
                 warnings.simplefilter("ignore", RuntimeWarning)
                 out["rel_median"] = np.nanmedian(rd, axis=1)
             out["rel_in"] = np.where(cnt > 0, (in_range & alive).sum(axis=1) / np.maximum(cnt, 1), np.nan)
+        # per rover, so that totals over rovers do not depend on how rovers were split
+        out["rel_sum"] = np.where(alive, relay_d, 0.0).sum(axis=1)
+        out["rel_sq"] = np.where(alive, relay_d * relay_d, 0.0).sum(axis=1)
+        out["rel_cnt"] = cnt.astype(np.int64)
+        out["rel_max"] = np.where(alive, relay_d, -np.inf).max(axis=1)
+        out["rel_in_cnt"] = (in_range & alive).sum(axis=1).astype(np.int64)
         vals = relay_d[alive]
-        out["rel_sum"], out["rel_cnt"] = float(vals.sum()), int(vals.size)
-        out["rel_sq"] = float(np.sum(vals * vals))
-        out["rel_max"] = float(vals.max()) if vals.size else -math.inf
-        out["rel_in_cnt"] = int((in_range & alive).sum())
         nb = int(math.pi * R / 1e3 / RELAY_HIST_BIN_KM) + 2
         out["rel_hist"] = np.bincount(np.minimum((vals / RELAY_HIST_BIN_KM).astype(np.int64), nb - 1), minlength=nb)
     return out
 
 
-def telemetry_metrics(result, cfg: TelemetryConfig | None = None, network: NetworkConfig | None = None,
+def telemetry_partial(result, cfg: TelemetryConfig | None = None, network: NetworkConfig | None = None,
                       chunk: int = 512) -> dict:
-    """Telemetry budget of a SwarmResult; relays come from ``network.relays``. Rovers are processed
-    in chunks of ``chunk`` (each rover's numbers depend on its own track only)."""
+    """The per-rover part of the telemetry budget of the rovers of ``result`` (a run or one chunk of
+    it), keyed by ``rover_index``; relays come from ``network.relays``. Each rover's numbers depend on
+    its own track only, so :func:`merge_telemetry` of disjoint rover sets is exact. Rovers are
+    processed in blocks of ``chunk``."""
     cfg = cfg if cfg is not None else result.params.metrics.telemetry
     network = network if network is not None else result.params.metrics.network
     R = result.params.planet.radius_m
@@ -150,26 +164,56 @@ def telemetry_metrics(result, cfg: TelemetryConfig | None = None, network: Netwo
     ut_unw = 24.0 * np.asarray(marstime.mars_sol_date(days)) + np.asarray(marstime.equation_of_time_h(days))
     relays = tuple(network.relays)
     parts = [_telemetry_chunk(lat[s:s + chunk], lon[s:s + chunk], alive[s:s + chunk], t, ut_unw, cfg, relays, R)
-             for s in range(0, n, chunk)]
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if isinstance(parts[0][k], np.ndarray)
-           and k != "rel_hist"}
+             for s in range(0, max(n, 1), chunk)]
+    out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k != "rel_hist"}
+    if "rel_hist" in parts[0]:
+        out["rel_hist"] = np.sum([p["rel_hist"] for p in parts], axis=0)
+    out["rover_index"] = np.asarray(result.rover_index, dtype=np.int64)
+    return merge_telemetry([out])
+
+
+def merge_telemetry(parts: list[dict]) -> dict:
+    """Exact union of telemetry partials of disjoint rover sets (any order)."""
+    if not parts:
+        raise ValueError("merge_telemetry needs at least one partial")
+    idx = np.concatenate([p["rover_index"] for p in parts])
+    if np.unique(idx).size != idx.size:
+        raise ValueError("telemetry partials share rovers")
+    order = np.argsort(idx, kind="stable")
+    out = {k: np.concatenate([p[k] for p in parts])[order] for k in parts[0] if k != "rel_hist"}
+    if "rel_hist" in parts[0]:
+        out["rel_hist"] = np.sum([p["rel_hist"] for p in parts], axis=0)
+    return out
+
+
+def telemetry_metrics(result, cfg: TelemetryConfig | None = None, network: NetworkConfig | None = None,
+                      chunk: int = 512) -> dict:
+    """Telemetry budget of a SwarmResult; relays come from ``network.relays``."""
+    cfg = cfg if cfg is not None else result.params.metrics.telemetry
+    network = network if network is not None else result.params.metrics.network
+    return telemetry_summary(telemetry_partial(result, cfg, network, chunk), cfg, network)
+
+
+def telemetry_summary(cat: dict, cfg: TelemetryConfig, network: NetworkConfig) -> dict:
+    """The telemetry budget (module docstring) from a (merged) :func:`telemetry_partial`."""
+    relays = tuple(network.relays)
     generated, returned, lost, high, B = (cat[k] for k in ("generated", "returned", "lost", "high", "backlog"))
     life_h, dist_km = cat["life_h"], cat["dist_km"]
     with np.errstate(invalid="ignore", divide="ignore"):
         frac = np.where(generated > 0, returned / generated, np.nan)
     link = None
-    cntr = sum(p.get("rel_cnt", 0) for p in parts)
+    cntr = int(cat["rel_cnt"].sum()) if "rel_cnt" in cat else 0
     if relays and cntr:
-        hist = np.sum([p["rel_hist"] for p in parts], axis=0)
-        mean = sum(p["rel_sum"] for p in parts) / cntr
-        var = max(sum(p["rel_sq"] for p in parts) / cntr - mean * mean, 0.0) * cntr / max(cntr - 1, 1)
+        hist = cat["rel_hist"]
+        mean = float(cat["rel_sum"].sum()) / cntr
+        var = max(float(cat["rel_sq"].sum()) / cntr - mean * mean, 0.0) * cntr / max(cntr - 1, 1)
         link = {"nearest_relay_km": {"n": cntr, "avg": mean, "std": math.sqrt(var),
                                      "min": float(np.nanmin(cat["rel_min"])),
-                                     "max": max(p["rel_max"] for p in parts),
+                                     "max": float(cat["rel_max"].max()),
                                      "median": _hist_quantile(hist, 0.5, RELAY_HIST_BIN_KM),
                                      "p90": _hist_quantile(hist, 0.9, RELAY_HIST_BIN_KM),
                                      "quantiles_note": f"median/p90 from a {RELAY_HIST_BIN_KM * 1e3:g} m histogram"},
-                "fraction_of_time_in_range": sum(p["rel_in_cnt"] for p in parts) / cntr,
+                "fraction_of_time_in_range": float(cat["rel_in_cnt"].sum()) / cntr,
                 "per_rover_min_km": cat["rel_min"].tolist(),
                 "per_rover_median_km": cat["rel_median"].tolist(),
                 "per_rover_fraction_in_range": cat["rel_in"].tolist()}
