@@ -2,7 +2,7 @@
 
 Nodes are the rovers alive at a snapshot plus the fixed relays (``network.relays``); two nodes
 are linked when their great-circle distance is at most ``comm_range_km`` (found with a k-d tree
-on 3-D positions and the equivalent chord, so the cost is near-linear in the swarm size).
+on unit vectors and the equivalent chord, so the cost is near-linear in the swarm size).
 Snapshots are every ``sample_interval_s`` (rounded to a multiple of the track step).
 
 Per snapshot: number of alive rovers, connected components (scipy.sparse.csgraph) of the whole
@@ -12,6 +12,13 @@ the algebraic connectivity lambda_2 = second-smallest eigenvalue of the graph La
 L = D - A (Fiedler 1973; lambda_2 > 0 iff connected; Zavlanos, Egerstedt & Pappas, Proc. IEEE
 2011), computed with a dense symmetric eigensolver for graphs up to ``max_nodes_lambda2``.
 Per rover: the fraction of its alive snapshots with at least one neighbour (rover or relay).
+
+Snapshots are processed in batches (bounded in nodes and in possible pairs) rather than one by
+one, since per-snapshot scipy calls cost more than the geometry: each batch is one 4-D k-d tree
+whose 4th coordinate, 4 * (snapshot in batch), keeps pairs and nearest neighbours (chords <= 2)
+within their snapshot; pairs are listed only among nodes whose nearest neighbour is in range;
+one block-diagonal graph gives all components; per-snapshot numbers are numpy reductions. The
+results equal a snapshot-by-snapshot evaluation.
 """
 
 from __future__ import annotations
@@ -69,24 +76,26 @@ def snapshot_indices(time_s: np.ndarray, interval_s: float) -> np.ndarray:
 
 
 BATCH_NODES = 500_000  # nodes per k-d tree batch: bounds memory for large swarms
-BATCH_PAIRS = 10_000_000  # possible pairs (sum of n (n - 1) / 2) per batch: bounds the pair list
+BATCH_PAIRS = 10_000_000  # possible pairs, sum of n (n - 1) / 2, per batch: bounds the pair list
 
 
 def _batch_nodes(lat, lon, alive_s, idx, rv, s0, s1):
-    """Nodes of snapshots s0..s1-1 stacked as (x, y, z, 4 * snapshot): per snapshot the alive
-    rovers in index order, then the relays. Also returns each rover node's snapshot (in batch)
-    and rover index, the node indices of rovers and relays, and the snapshot offsets."""
+    """Nodes of snapshots s0..s1-1 as rows (x, y, z, 4 * snapshot in batch): per snapshot the
+    alive rovers in index order, then the relays.
+
+    Returns (points, snapshot of each rover node, its rover index, rover node indices, relay node
+    indices, first node of each snapshot with the total appended)."""
     n_rel = rv.shape[0]
     sa, rov = np.nonzero(alive_s[:, s0:s1].T)  # grouped by snapshot, rover order within
     mb = np.bincount(sa, minlength=s1 - s0)
     off = np.concatenate([[0], np.cumsum(mb + n_rel)])
-    first = np.cumsum(mb) - mb
-    rnode = off[sa] + np.arange(sa.size) - first[sa]
+    rnode = np.arange(sa.size) + n_rel * sa  # relays of earlier snapshots come before
     lnode = ((off[:-1] + mb)[:, None] + np.arange(n_rel)).ravel()
     pts = np.empty((off[-1], 4))
-    pts[rnode, :3] = latlon_to_vec(lat[rov, idx[s0 + sa]], lon[rov, idx[s0 + sa]]).reshape(-1, 3)
+    k = idx[s0 + sa]
+    pts[rnode, :3] = latlon_to_vec(lat[rov, k], lon[rov, k]).reshape(-1, 3)
     pts[lnode, :3] = np.tile(rv, (s1 - s0, 1))
-    # Chords are <= 2, so nothing within range or nearest can cross snapshots 4 apart.
+    # Chords of unit vectors are <= 2 < 4: pairs in range and nearest neighbours stay in a snapshot.
     pts[:, 3] = np.repeat(np.arange(s1 - s0) * 4.0, mb + n_rel)
     return pts, sa, rov, rnode, lnode, off
 
@@ -94,8 +103,7 @@ def _batch_nodes(lat, lon, alive_s, idx, rv, s0, s1):
 def network_metrics(result, cfg: NetworkConfig | None = None, *, batch_nodes: int | None = None) -> dict:
     """Network time series and per-rover connectivity of a SwarmResult (module docstring).
 
-    ``batch_nodes`` caps the nodes per k-d tree batch (default ``BATCH_NODES``); results do not
-    depend on it."""
+    ``batch_nodes`` caps the nodes per batch (default ``BATCH_NODES``); results do not depend on it."""
     cfg = cfg if cfg is not None else result.params.metrics.network
     R = result.params.planet.radius_m
     rng = cfg.comm_range_km * 1e3 / R
@@ -113,38 +121,39 @@ def network_metrics(result, cfg: NetworkConfig | None = None, *, batch_nodes: in
     has_nb = np.zeros(n, dtype=np.int64)
     ncomp = np.zeros(S, dtype=np.int64)
     largest, nb, to_relay, lam, med = (np.full(S, np.nan) for _ in range(5))
-    # Batches of whole snapshots, bounded in nodes and in possible pairs (a dense cluster lists
-    # them all); at least one snapshot each, so a huge swarm falls back to one per batch.
+    # Whole snapshots per batch, bounded in nodes and in possible pairs (a dense cluster lists
+    # them all); at least one each, so a huge swarm falls back to one snapshot per batch.
     cum_nodes = np.concatenate([[0], np.cumsum(nn_s)])
     cum_pairs = np.concatenate([[0], np.cumsum(nn_s * (nn_s - 1) // 2)])
     max_nodes = BATCH_NODES if batch_nodes is None else batch_nodes
-    s0 = 0
-    while s0 < S:
-        s1 = min(np.searchsorted(cum_nodes, cum_nodes[s0] + max_nodes, side="right"),
-                 np.searchsorted(cum_pairs, cum_pairs[s0] + BATCH_PAIRS, side="right")) - 1
-        s1 = max(s0 + 1, int(s1))
-        pts, sa, rov, rnode, lnode, off = _batch_nodes(lat, lon, alive_s, idx, rv, s0, s1)
-        sl = slice(s0, s1)
-        B, mb, nnb, N = s1 - s0, m_s[sl], nn_s[sl], len(pts)
+    s1 = 0
+    while s1 < S:
         s0 = s1
+        end_nodes = np.searchsorted(cum_nodes, cum_nodes[s0] + max_nodes, side="right") - 1
+        end_pairs = np.searchsorted(cum_pairs, cum_pairs[s0] + BATCH_PAIRS, side="right") - 1
+        s1 = max(s0 + 1, int(min(end_nodes, end_pairs)))
+        sl = slice(s0, s1)
+        B, mb, nnb = s1 - s0, m_s[sl], nn_s[sl]
+        pts, sa, rov, rnode, lnode, off = _batch_nodes(lat, lon, alive_s, idx, rv, s0, s1)
+        N = len(pts)
         if N == 0:
             continue
+        live = mb > 0
         # Sliding-midpoint tree: faster to build and query here; distances are exact either way.
         tree = cKDTree(pts, balanced_tree=False)
-        live = mb > 0
-        # Nearest other node of each rover; a rover alone in its snapshot finds one >= 4 away
-        # (another snapshot) or none (inf): such snapshots get NaN, as with < 2 nodes before.
-        dd = tree.query(pts[rnode], k=2)[0][:, 1] if rnode.size else np.zeros(0)
+        # Nearest other node of each rover; the bound (chords <= 2 < 2.5 < 4) prunes the other
+        # snapshots early. A rover alone in its snapshot gets inf; that snapshot's median is NaN.
+        dd = tree.query(pts[rnode], k=2, distance_upper_bound=2.5)[0][:, 1] if rnode.size else np.zeros(0)
         km = 2 * np.arcsin(np.clip(dd / 2, 0, 1)) * R / 1e3
         first = np.cumsum(mb) - mb
         ok = live & (nnb >= 2)
-        for m in np.unique(mb[ok]):  # snapshots with m rovers as rows of one (k, m) array
+        for m in np.unique(mb[ok]):  # snapshots with m rovers as the rows of one array
             g = np.flatnonzero(ok & (mb == m))
             lo, hi = (m - 1) // 2, m // 2
             v = np.partition(km[first[g][:, None] + np.arange(m)], [lo, hi], axis=1)
-            med[s0 - B + g] = (v[:, lo] + v[:, hi]) / 2  # as np.median: mean of the middle two (or the middle one)
-        # Only rovers with their nearest node in range, and relays, can be linked: list pairs among
-        # those alone (same test, far fewer nodes in a sparse swarm).
+            med[s0 + g] = (v[:, lo] + v[:, hi]) / 2  # as np.median: mean of the middle two (or the one)
+        # Only rovers with their nearest node in range, and relays, can be linked: list the pairs
+        # among those alone (same test; far fewer nodes in a sparse swarm).
         sub = np.concatenate([rnode[dd <= chord * (1 + 1e-9)], lnode])
         if sub.size == N:
             pairs = tree.query_pairs(chord, output_type="ndarray")
@@ -153,11 +162,11 @@ def network_metrics(result, cfg: NetworkConfig | None = None, *, batch_nodes: in
         else:
             pairs = np.zeros((0, 2), dtype=np.intp)
         i, j = pairs[:, 0], pairs[:, 1]
-        adj = sparse.csr_matrix((np.ones(2 * i.size), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(N, N))
-        nc, labels = connected_components(adj, directed=False)
-        comp_snap = np.empty(nc, dtype=np.int64)  # components never span snapshots
+        # One entry per pair: directed=False follows edges both ways; half the CSR to sort.
+        nc, labels = connected_components(sparse.csr_matrix((np.ones(i.size), (i, j)), shape=(N, N)), directed=False)
         node_snap = np.repeat(np.arange(B), nnb)
-        comp_snap[labels] = node_snap
+        comp_snap = np.empty(nc, dtype=np.int64)
+        comp_snap[labels] = node_snap  # a component never spans snapshots
         nc_b = np.bincount(comp_snap, minlength=B)
         ncomp[sl] = nc_b
         linked = np.zeros(N, dtype=bool)
@@ -176,12 +185,12 @@ def network_metrics(result, cfg: NetworkConfig | None = None, *, batch_nodes: in
         lam_b[(nnb >= 2) & (nc_b > 1)] = 0.0  # lambda_2 = 0 exactly for a disconnected graph (Fiedler 1973)
         conn = np.flatnonzero((nc_b == 1) & (nnb >= 2) & (nnb <= cfg.max_nodes_lambda2))
         if conn.size:
-            # Each connected snapshot's own dense adjacency (alive rovers by index, then relays).
             order = np.argsort(node_snap[i], kind="stable")
             cut = np.searchsorted(node_snap[i][order], np.arange(B + 1))
             for k in conn:
-                a = np.zeros((nnb[k], nnb[k]))
+                # the snapshot's own adjacency, nodes in its order (alive rovers by index, relays)
                 e = order[cut[k]:cut[k + 1]]
+                a = np.zeros((nnb[k], nnb[k]))
                 a[i[e] - off[k], j[e] - off[k]] = a[j[e] - off[k], i[e] - off[k]] = 1.0
                 lam_b[k] = algebraic_connectivity(a)
     with np.errstate(invalid="ignore", divide="ignore"):
