@@ -119,7 +119,8 @@ def main() -> None:
               f"(target <= +2 s: {'met' if wall - kernel_s <= 2.0 else 'NOT met'})")
         prov = res.get("provenance", {})
         print(f"    chunk tasks: {len(prov.get('chunks', []))}, sum of chunk wall times "
-              f"{sum(prov.get('chunk_wall_time_s') or [0]):.2f} s; aggregation {prov.get('aggregate_wall_time_s', 0):.2f} s; "
+              f"{sum(prov.get('chunk_wall_time_s') or [0]):.2f} s (kernel only); aggregation halves "
+              f"{json.dumps({k: round(v.get('wall_time_s', 0), 2) for k, v in prov.get('finish', {}).items()})} s; "
               f"metrics CPU per family [s]: {json.dumps({k: round(v, 2) for k, v in (res.get('metrics') or {}).get('timing_s', {}).items()})}")
 
 

@@ -1,10 +1,10 @@
 """Celery tasks: ``run_chunk`` (rovers ``start <= i < stop`` of one run) and ``aggregate``.
 
 No chord: the chunk that completes the set enqueues the two halves of the aggregation,
-``render_tracks`` (trajectories.nc, map.png) and ``aggregate`` (mission metrics from the chunks'
+``render_maps`` (trajectories.nc, map.png, coverage.png) and ``aggregate`` (mission metrics from the chunks'
 partials plus the network, stats.json, the other figures, the result); the one that finishes
 last succeeds the run. Both are re-runnable (locks, recorded finished parts and a terminal-status
-check make each run once); ``aggregate`` renders the tracks itself if that half is neither done
+check make each run once); ``aggregate`` renders the maps itself if that half is neither done
 nor running (a lost message), and the API's watchdog re-triggers ``aggregate`` if all chunks
 are done but the run never finished (a lost message, a killed worker).
 Tasks take only the run id and a chunk index: parameters come from the run record.
@@ -130,15 +130,15 @@ def _maybe_aggregate(run_id: str, n_chunks: int) -> None:
     st = store()
     if st.chunks_done(run_id) >= n_chunks:
         st.reset_aggregate_request(run_id)
-        # two halves that run in parallel where two workers are free: the netCDF and the track map
-        # need only the tracks; metrics, statistics and the other figures go with the result
+        # two halves that run in parallel where two workers are free: the netCDF and the maps need
+        # only the tracks and coverage partials; metrics, statistics and plots go with the result
         q = get_settings().queue
-        render_tracks.apply_async((run_id,), queue=q)
+        render_maps.apply_async((run_id,), queue=q)
         aggregate.apply_async((run_id,), queue=q)
 
 
 #: Parts of the aggregation; the run succeeds when both are done (whichever finishes last).
-FINISH_PARTS = ("summary", "tracks")
+FINISH_PARTS = ("summary", "maps")
 
 
 def _merged_run(run_id: str, rec: dict, payloads: dict):
@@ -158,15 +158,19 @@ def _merged_run(run_id: str, rec: dict, payloads: dict):
 
 
 def _render(run_id: str, rec: dict, payloads: dict, host: str) -> None:
-    """The track half: trajectories.nc and map.png. Call with the ``render`` lock held."""
+    """The map half: trajectories.nc, map.png, coverage.png. Call with the ``render`` lock held."""
     from sim_core.environment.build import build_environment
-    from sim_core.products import save_track_products
+    from sim_core.products import save_map_products
 
     t = time.perf_counter()
-    params, merged, _ = _merged_run(run_id, rec, payloads)
+    from sim_core.metrics.coverage import merge_coverage
+
+    params, merged, partials = _merged_run(run_id, rec, payloads)
     terrain, _ = build_environment(params.environment, params.rover.radius_m)
-    save_track_products(merged, run_dir(run_id), terrain)
-    store().finish_part_done(run_id, "tracks", {"worker": host, "wall_time_s": time.perf_counter() - t})
+    coverage = merge_coverage([p["coverage"] for p in partials]) \
+        if partials and all(p is not None and "coverage" in p for p in partials) else None
+    save_map_products(merged, run_dir(run_id), terrain, coverage)
+    store().finish_part_done(run_id, "maps", {"worker": host, "wall_time_s": time.perf_counter() - t})
 
 
 def _try_complete(run_id: str) -> bool:
@@ -180,13 +184,13 @@ def _try_complete(run_id: str) -> bool:
     return st.transition(run_id, "succeeded", result=result)
 
 
-@celery_app.task(name="tumbleweed.render_tracks", bind=True, acks_late=True, reject_on_worker_lost=True)
-def render_tracks(self, run_id: str) -> str:
+@celery_app.task(name="tumbleweed.render_maps", bind=True, acks_late=True, reject_on_worker_lost=True)
+def render_maps(self, run_id: str) -> str:
     st, settings = store(), get_settings()
     rec = st.get(run_id)
     if rec is None or rec["status"] in TERMINAL:
         return "nothing to do"
-    if "tracks" in st.finished_parts(run_id):
+    if "maps" in st.finished_parts(run_id):
         return "done already"
     payloads = st.chunk_results(run_id)
     if len(payloads) < len(rec["chunks"]):
@@ -197,7 +201,7 @@ def render_tracks(self, run_id: str) -> str:
     if not st.try_lock(run_id, "render", settings.hard_time_limit_s):
         return "locked"
     try:
-        if "tracks" not in st.finished_parts(run_id):
+        if "maps" not in st.finished_parts(run_id):
             _render(run_id, rec, payloads, self.request.hostname)
     except Exception as exc:  # noqa: BLE001
         log.exception("rendering of %s failed", run_id)
@@ -205,7 +209,7 @@ def render_tracks(self, run_id: str) -> str:
         return "failed"
     finally:
         st.unlock(run_id, "render")
-    return "succeeded" if _try_complete(run_id) else "tracks done"
+    return "succeeded" if _try_complete(run_id) else "maps done"
 
 
 @celery_app.task(name="tumbleweed.aggregate", bind=True, acks_late=True, reject_on_worker_lost=True)
@@ -236,8 +240,7 @@ def aggregate(self, run_id: str) -> str:
             _, climate = build_environment(params.environment, params.rover.radius_m)
             partial = sa.merge_partials(partials)
             metrics = sa.mission_metrics(merged, climate, partial)  # once: stats.json and the result share it
-            save_summary_products(merged, run_dir(run_id), climate=climate, metrics=metrics or None,
-                                  coverage=(partial or {}).get("coverage"))
+            save_summary_products(merged, run_dir(run_id), climate=climate, metrics=metrics or None)
             # enough to reproduce the run exactly: code, data identities, chunking, who ran what
             provenance = {**merged.provenance, "code_commit": sa.code_commit(),
                           "climate_sha256": climate.checksum(), "data_version": sa.data_version(params.environment),
@@ -253,10 +256,10 @@ def aggregate(self, run_id: str) -> str:
             st.put_pending_result(run_id, result)
             st.finish_part_done(run_id, "summary", {"worker": self.request.hostname,
                                                     "wall_time_s": time.perf_counter() - t_start})
-        # the track half is done, running elsewhere, or (lost message, busy queue) done here
-        if "tracks" not in st.finished_parts(run_id) and st.try_lock(run_id, "render", settings.hard_time_limit_s):
+        # the map half is done, running elsewhere, or (lost message, busy queue) done here
+        if "maps" not in st.finished_parts(run_id) and st.try_lock(run_id, "render", settings.hard_time_limit_s):
             try:
-                if "tracks" not in st.finished_parts(run_id):
+                if "maps" not in st.finished_parts(run_id):
                     _render(run_id, rec, payloads, self.request.hostname)
             finally:
                 st.unlock(run_id, "render")

@@ -315,11 +315,9 @@ def plot_track_map(
     extent = (lon0_deg - dlon_deg / 2, lon0_deg + (h.shape[1] - 0.5) * dlon_deg,
               lat0_deg + (h.shape[0] - 0.5) * dlat_deg, lat0_deg - dlat_deg / 2)
 
-    fig = Figure(figsize=(12, 6.6), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
+    fig, ax, cax = _map_figure()
     im = ax.imshow(h / 1000.0, extent=extent, origin="upper", cmap="gray", interpolation="nearest")
-    fig.colorbar(im, ax=ax, shrink=0.8, pad=0.01).set_label("Height above areoid [km]")
+    fig.colorbar(im, cax=cax).set_label("Height above areoid [km]")
 
     lats, lons = np.atleast_2d(lat_deg), np.atleast_2d(lon_deg)
     cmap = colormaps["tab10"]
@@ -341,6 +339,19 @@ def plot_track_map(
                    zorder=3, clip_on=False)
         ax.legend(loc="lower left", fontsize="small", framealpha=0.8)
     _finish_map(fig, ax, path, title, dpi)
+
+
+def _map_figure():
+    """(figure, map axes, colourbar axes) of a global equirectangular map. A fixed layout: the
+    content is always the same, and constrained layout would draw every map twice."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 6.6))
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.06, 0.08, 0.85, 0.84))  # the 2:1 map box fills the width
+    cax = fig.add_axes((0.925, 0.16, 0.012, 0.68))
+    return fig, ax, cax
 
 
 def _finish_map(fig, ax, path, title: str, dpi: int) -> None:
@@ -383,15 +394,13 @@ def plot_coverage_map(
     from matplotlib.figure import Figure
 
     v = np.ma.masked_invalid(np.asarray(first_visit_sol, dtype=np.float64))
-    fig = Figure(figsize=(12, 6.6), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
+    fig, ax, cax = _map_figure()
     ax.set_facecolor("0.92")
     lon_e, lat_e = np.asarray(lon_edges_deg, float), np.asarray(lat_edges_deg, float)
     # the raster is regular: an image draws in a fraction of the time of a 1.6-million-quad mesh
     im = ax.imshow(v, extent=(lon_e[0], lon_e[-1], lat_e[0], lat_e[-1]), origin="lower", cmap="viridis",
                    interpolation="nearest", aspect="auto")
-    fig.colorbar(im, ax=ax, shrink=0.8, pad=0.01).set_label("First visit [sol]")
+    fig.colorbar(im, cax=cax).set_label("First visit [sol]")
     _finish_map(fig, ax, path, title, dpi)
 
 
@@ -413,9 +422,9 @@ def plot_metrics_panels(
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(15, 4.4), layout="constrained")
+    fig = Figure(figsize=(15, 4.4))  # fixed layout, as for the maps
     FigureCanvasAgg(fig)
-    a1, a2, a3 = fig.subplots(1, 3)
+    a1, a2, a3 = fig.subplots(1, 3, gridspec_kw=dict(left=0.05, right=0.99, bottom=0.13, top=0.85, wspace=0.22))
     d = np.sort(np.asarray(distance_km, dtype=float))
     if d.size:
         a1.step(d, np.arange(1, d.size + 1) / d.size, where="post")

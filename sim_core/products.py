@@ -14,7 +14,7 @@ from .metrics.stats import DEFINITIONS, per_rover_table, swarm_statistics
 from .output import plot_track_map, write_json, write_trajectories_netcdf
 from .params import to_dict
 
-__all__ = ["save_products", "save_track_products", "save_summary_products", "PRODUCT_FILES", "TRACK_PRODUCTS",
+__all__ = ["save_products", "save_map_products", "save_summary_products", "PRODUCT_FILES", "MAP_PRODUCTS",
            "SUMMARY_PRODUCTS"]
 
 MAP_MAX_TRACKS = 1000
@@ -25,10 +25,11 @@ PRODUCT_FILES = {"stats": "stats.json", "trajectories": "trajectories.nc", "map"
 COVERAGE_RASTER_DEG = 0.2
 
 
-#: Products that need only the tracks (:func:`save_track_products`) and the rest
-#: (:func:`save_summary_products`), so that a distributed run can write both halves at once.
-TRACK_PRODUCTS = ("trajectories", "map")
-SUMMARY_PRODUCTS = ("stats", "coverage", "plots")
+#: Products that need the tracks (and the coverage partial) only (:func:`save_map_products`) and
+#: those that need the mission metrics (:func:`save_summary_products`): a distributed run writes
+#: both halves at once.
+MAP_PRODUCTS = ("trajectories", "map", "coverage")
+SUMMARY_PRODUCTS = ("stats", "plots")
 
 
 def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None,
@@ -41,22 +42,30 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
     """
     from concurrent.futures import ThreadPoolExecutor
 
+    if metrics is None and result.params.metrics.enabled:
+        from .metrics.mission import metrics_partial, mission_metrics
+
+        partial = metrics_partial(result, climate)
+        metrics = mission_metrics(result, climate, partial=partial)
+        coverage = coverage if coverage is not None else partial.get("coverage")
     # the netCDF library writes without the GIL: let it run beside the PNG rendering
     with ThreadPoolExecutor(max_workers=1) as pool:
         nc_job = pool.submit(_write_netcdf, result, Path(out_dir) / PRODUCT_FILES["trajectories"])
-        paths = save_track_products(result, out_dir, terrain, netcdf=False)
-        paths.update(save_summary_products(result, out_dir, climate, metrics, coverage))
+        paths = save_map_products(result, out_dir, terrain, coverage, netcdf=False)
+        paths.update(save_summary_products(result, out_dir, climate, metrics))
         nc_job.result()
     return {k: paths[k] for k in PRODUCT_FILES if k in paths}
 
 
-def save_track_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None, *,
-                        netcdf: bool = True) -> dict[str, str]:
-    """``trajectories.nc`` (CF-1.8 trajectories) and ``map.png`` (tracks over ``terrain``; the
-    built-in MOLA grid for a uniform environment, which has no relief). Needs only the tracks."""
+def save_map_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None, coverage=None, *,
+                      netcdf: bool = True) -> dict[str, str]:
+    """``trajectories.nc`` (CF-1.8 trajectories), ``map.png`` (tracks over ``terrain``; the
+    built-in MOLA grid for a uniform environment, which has no relief) and, when coverage is
+    computed, ``coverage.png`` (``coverage``: the run's
+    :class:`~sim_core.metrics.coverage.CoveragePartial` if already at hand). Needs no metrics."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {k: str(out / PRODUCT_FILES[k]) for k in TRACK_PRODUCTS}
+    paths = {k: str(out / PRODUCT_FILES[k]) for k in MAP_PRODUCTS}
     if netcdf:
         _write_netcdf(result, paths["trajectories"])
     p = result.params
@@ -70,16 +79,17 @@ def save_track_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid
                    lon_deg=result.track_lon_deg[shown],
                    title=f"{p.mission.n_rovers} rovers, {p.mission.lifetime.model} lifetime "
                          f"{p.mission.lifetime.mean_sols:g} sols, seed {p.seed}{note}")
+    if p.metrics.enabled and p.metrics.coverage.enabled:
+        _coverage_png(result, paths["coverage"], coverage)
+    else:
+        paths.pop("coverage")
     return paths
 
 
-def save_summary_products(result, out_dir: str | os.PathLike, climate=None, metrics: dict | None = None,
-                          coverage=None) -> dict[str, str]:
+def save_summary_products(result, out_dir: str | os.PathLike, climate=None, metrics: dict | None = None) -> dict[str, str]:
     """``stats.json`` (Table-10 statistics, parameters, seed, provenance and, when
     ``params.metrics.enabled``, the mission metrics: ``metrics`` if given, else computed here
-    with ``climate`` for the power budget's dust opacity), ``coverage.png`` (when coverage is
-    computed; ``coverage`` is the run's :class:`~sim_core.metrics.coverage.CoveragePartial` if
-    already at hand) and ``plots.png``."""
+    with ``climate`` for the power budget's dust opacity) and ``plots.png``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     p = result.params
@@ -87,19 +97,13 @@ def save_summary_products(result, out_dir: str | os.PathLike, climate=None, metr
            "wall_time_s": result.wall_time_s, "completed": result.completed,
            "provenance": result.provenance}
     if metrics is None and p.metrics.enabled:
-        from .metrics.mission import metrics_partial, mission_metrics
+        from .metrics.mission import mission_metrics
 
-        partial = metrics_partial(result, climate)
-        metrics = mission_metrics(result, climate, partial=partial)
-        coverage = coverage if coverage is not None else partial.get("coverage")
+        metrics = mission_metrics(result, climate)
     if metrics is not None:
         doc["metrics"] = metrics
     paths = {k: str(out / PRODUCT_FILES[k]) for k in SUMMARY_PRODUCTS}
     write_json(paths["stats"], doc)
-    if p.metrics.enabled and p.metrics.coverage.enabled:
-        _coverage_png(result, paths["coverage"], coverage)
-    else:
-        paths.pop("coverage")
     _plots_png(result, metrics or {}, paths["plots"])
     return paths
 

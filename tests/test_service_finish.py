@@ -1,4 +1,4 @@
-"""The two halves of the aggregation (``render_tracks``: netCDF + track map; ``aggregate``:
+"""The two halves of the aggregation (``render_maps``: netCDF, track and coverage maps; ``aggregate``:
 metrics, stats, other figures, result): whichever finishes last succeeds the run, in either
 order, and a lost or stuck half is recovered. The real task functions run here, in this
 process, on real Redis, with a queue no worker consumes (so the test decides what runs when)."""
@@ -37,15 +37,15 @@ def _products(run_id: str) -> set[str]:
     return {p.name for p in tasks.run_dir(run_id).iterdir() if p.is_file()}
 
 
-def test_tracks_then_summary(finish_env, api):
+def test_maps_then_summary(finish_env, api):
     run_id = _run_chunks(api, BODY)
-    assert tasks.render_tracks.apply(args=(run_id,)).get() == "tracks done"
+    assert tasks.render_maps.apply(args=(run_id,)).get() == "maps done"
     assert tasks.store().get(run_id)["status"] == "running"  # half done is not done
-    assert {"trajectories.nc", "map.png"} <= _products(run_id) and "stats.json" not in _products(run_id)
+    assert {"trajectories.nc", "map.png", "coverage.png"} <= _products(run_id) and "stats.json" not in _products(run_id)
     assert tasks.aggregate.apply(args=(run_id,)).get() == "succeeded"
     rec = tasks.store().get(run_id)
     assert rec["status"] == "succeeded"
-    assert set(rec["result"]["provenance"]["finish"]) == {"summary", "tracks"}
+    assert set(rec["result"]["provenance"]["finish"]) == {"summary", "maps"}
     assert {"stats.json", "trajectories.nc", "map.png", "coverage.png", "plots.png"} <= _products(run_id)
     stats = json.loads((tasks.run_dir(run_id) / "stats.json").read_text())
     assert stats["statistics"] == rec["result"]["statistics"]
@@ -53,11 +53,11 @@ def test_tracks_then_summary(finish_env, api):
 
 def test_lost_render_message_is_rendered_by_the_aggregation(finish_env, api):
     run_id = _run_chunks(api, {**BODY, "seed": 12})
-    # render_tracks never runs (its message sits in a queue nobody reads)
+    # render_maps never runs (its message sits in a queue nobody reads)
     assert tasks.aggregate.apply(args=(run_id,)).get() == "succeeded"
     assert {"trajectories.nc", "map.png", "stats.json", "plots.png"} <= _products(run_id)
     # the late message finds nothing to do
-    assert tasks.render_tracks.apply(args=(run_id,)).get() == "nothing to do"
+    assert tasks.render_maps.apply(args=(run_id,)).get() == "nothing to do"
 
 
 def test_render_running_elsewhere_then_watchdog(finish_env, api):
@@ -66,9 +66,9 @@ def test_render_running_elsewhere_then_watchdog(finish_env, api):
     assert st.try_lock(run_id, "render", 60)  # another worker is rendering (or died doing so)
     assert tasks.aggregate.apply(args=(run_id,)).get() == "summary done"
     assert st.get(run_id)["status"] == "running" and "map.png" not in _products(run_id)
-    assert tasks.render_tracks.apply(args=(run_id,)).get() == "locked"
+    assert tasks.render_maps.apply(args=(run_id,)).get() == "locked"
     st.unlock(run_id, "render")  # the lock expired
-    # the watchdog re-triggers the aggregation: the summary is not computed again, the tracks are drawn
+    # the watchdog re-triggers the aggregation: the summary is not computed again, the maps are drawn
     assert tasks.aggregate.apply(args=(run_id,)).get() == "succeeded"
     rec = st.get(run_id)
     assert rec["status"] == "succeeded" and int(rec["aggregations"]) == 1
@@ -78,6 +78,6 @@ def test_render_running_elsewhere_then_watchdog(finish_env, api):
 def test_canceled_before_rendering(finish_env, api):
     run_id = _run_chunks(api, {**BODY, "seed": 14})
     tasks.store().request_cancel(run_id)
-    assert tasks.render_tracks.apply(args=(run_id,)).get() == "canceled"
+    assert tasks.render_maps.apply(args=(run_id,)).get() == "canceled"
     assert tasks.store().get(run_id)["status"] == "canceled"
     assert tasks.aggregate.apply(args=(run_id,)).get() == "nothing to do"
