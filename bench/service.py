@@ -1,13 +1,15 @@
 """Throughput through the service: POST /v1/runs -> result, with 1 and 2 worker processes.
 
-    .venv/bin/python bench/service.py [--rovers 10000] [--sols 2] [--workers 1,2]
+    .venv/bin/python bench/service.py [--rovers 10000] [--sols 2] [--workers 1,2] [--metrics] [--repeat 3]
 
 For each worker count it starts `tumbleweed serve --workers N` (real uvicorn, real Celery
 prefork pool, the Redis at TUMBLEWEED_REDIS_URL / 127.0.0.1:6379 under a fresh key prefix and
-queue), posts one run, polls until it succeeds and prints wall time, rover-steps/s and the
-speed-up over one worker, and the difference to the in-process kernel time of the same run
-on all cores (the issue's "result in <= 2 s more than the kernel alone"). Mission metrics are switched off so the kernel dominates (they run once, in
-the aggregation step); `--metrics` keeps them on.
+queue), posts `--repeat` runs one after the other (new seeds: no cache hits), polls each until it
+succeeds and prints the wall times, rover-steps/s, the speed-up over one worker and the
+difference to the in-process kernel time of the same run on all cores (the issue's "result in
+<= 2 s more than the kernel alone"), plus where the service's time went. Mission metrics are
+off by default so the kernel dominates; `--metrics` keeps the default ones on (per-rover families
+computed in the chunk tasks, the network and the figures in the two aggregation halves).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import argparse
 import json
 import os
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -47,10 +50,13 @@ def _wait_ready(base: str, timeout: float = 120.0) -> None:
     raise RuntimeError("service did not become ready")
 
 
-def run_service(workers: int, params: dict) -> tuple[float, dict]:
+def run_service(workers: int, params: dict, repeat: int = 1) -> list[tuple[float, dict]]:
+    """Start the stack with ``workers`` pool processes, post ``repeat`` runs one after the other
+    (seeds params["seed"] + k: no cache hits) and return [(POST -> succeeded wall [s], result)]."""
     port = _free_port()
     tag = f"bench{os.getpid()}w{workers}"
     env = dict(os.environ, TUMBLEWEED_KEY_PREFIX=tag, TUMBLEWEED_QUEUE=tag, TUMBLEWEED_NUMBA_THREADS="1")
+    out = []
     with tempfile.TemporaryDirectory() as d:
         proc = subprocess.Popen([sys.executable, "-m", "sim_core.cli", "serve", "--workers", str(workers),
                                  "--port", str(port), "--data-dir", d], env=env,
@@ -63,17 +69,19 @@ def run_service(workers: int, params: dict) -> tuple[float, dict]:
             rid = _call("POST", base + "/v1/runs", warm)["id"]
             while _call("GET", f"{base}/v1/runs/{rid}")["status"] not in ("succeeded", "failed"):
                 time.sleep(0.2)
-            t = time.perf_counter()
-            rid = _call("POST", base + "/v1/runs", params)["id"]
-            while True:
-                st = _call("GET", f"{base}/v1/runs/{rid}")
-                if st["status"] in ("succeeded", "failed", "canceled"):
-                    break
-                time.sleep(0.1)
-            wall = time.perf_counter() - t
-            if st["status"] != "succeeded":
-                raise RuntimeError(f"run ended {st['status']}: {st.get('error')}")
-            return wall, _call("GET", f"{base}/v1/runs/{rid}/result")
+            for k in range(repeat):
+                t = time.perf_counter()
+                rid = _call("POST", base + "/v1/runs", dict(params, seed=params["seed"] + k))["id"]
+                while True:
+                    st = _call("GET", f"{base}/v1/runs/{rid}")
+                    if st["status"] in ("succeeded", "failed", "canceled"):
+                        break
+                    time.sleep(0.05)
+                wall = time.perf_counter() - t
+                if st["status"] != "succeeded":
+                    raise RuntimeError(f"run ended {st['status']}: {st.get('error')}")
+                out.append((wall, _call("GET", f"{base}/v1/runs/{rid}/result")))
+            return out
         finally:
             proc.terminate()
             proc.wait(timeout=60)
@@ -86,6 +94,7 @@ def main() -> None:
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--metrics", action="store_true", help="keep the default mission metrics on (computed once, "
                     "in the aggregation step); the in-process figure then includes them too")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per worker count (and in-process kernel runs)")
     args = ap.parse_args()
     params = {"mission": {"n_rovers": args.rovers, "lifetime": {"mean_sols": args.sols}},
               "metrics": {"enabled": bool(args.metrics)}, "seed": int(time.time())}
@@ -95,34 +104,44 @@ def main() -> None:
     from sim_core import from_dict
     from sim_core.montecarlo import simulate
 
-    p = from_dict(params)
-    simulate(p)  # compile / load the cached kernel
-    r = simulate(p)
-    kernel_s = r.wall_time_s
-    print(f"in-process kernel, {numba.get_num_threads()} threads: {r.rover_steps:.3e} rover-steps in {kernel_s:.2f} s "
-          f"({r.rover_steps / kernel_s / 1e6:.2f} M/s)")
+    simulate(from_dict(params))  # compile / load the cached kernel
+    kernel = []
+    for k in range(args.repeat):
+        r = simulate(from_dict(dict(params, seed=params["seed"] + k)))
+        kernel.append(r.wall_time_s)
+    kernel_s = statistics.median(kernel)
+    print(f"in-process kernel, {numba.get_num_threads()} threads: {r.rover_steps:.3e} rover-steps, wall "
+          f"{_fmt(kernel)} s, median {kernel_s:.2f} s ({r.rover_steps / kernel_s / 1e6:.2f} M/s)")
     if args.metrics:
         from sim_core.environment.build import build_environment
         from sim_core.metrics.mission import mission_metrics
 
+        climate = build_environment(r.params.environment)[1]
+        mission_metrics(r, climate)  # imports and compiled code loaded once
         t = time.perf_counter()
-        mission_metrics(r, build_environment(p.environment)[1])
-        print(f"in-process mission metrics: {time.perf_counter() - t:.2f} s")
+        mission_metrics(r, climate)
+        print(f"in-process mission metrics (warm): {time.perf_counter() - t:.2f} s")
     base = None
     for w in (int(x) for x in args.workers.split(",")):
-        wall, res = run_service(w, params)
-        steps = res["statistics"]["rover_steps"]
-        rate = steps / wall
+        runs = run_service(w, params, args.repeat)
+        walls = [wall for wall, _ in runs]
+        wall = statistics.median(walls)
+        rate = runs[0][1]["statistics"]["rover_steps"] / wall
         base = base or rate
-        print(f"service, {w} worker process(es): POST -> succeeded {wall:6.2f} s, {rate / 1e6:6.2f} M rover-steps/s, "
-              f"speed-up {rate / base:4.2f}x, {wall - kernel_s:+.2f} s over the in-process kernel "
-              f"(target <= +2 s: {'met' if wall - kernel_s <= 2.0 else 'NOT met'})")
-        prov = res.get("provenance", {})
-        print(f"    chunk tasks: {len(prov.get('chunks', []))}, sum of chunk wall times "
-              f"{sum(prov.get('chunk_wall_time_s') or [0]):.2f} s (kernel only); aggregation halves "
-              f"{json.dumps({k: round(v.get('wall_time_s', 0), 2) for k, v in prov.get('finish', {}).items()})} s; "
-              f"metrics CPU per family [s]: {json.dumps({k: round(v, 2) for k, v in (res.get('metrics') or {}).get('timing_s', {}).items()})}")
+        print(f"service, {w} worker process(es): POST -> succeeded {_fmt(walls)} s, median {wall:.2f} s, "
+              f"{rate / 1e6:.2f} M rover-steps/s, speed-up {rate / base:4.2f}x; median {wall - kernel_s:+.2f} s over "
+              f"the in-process kernel (target <= +2 s: {'met' if wall - kernel_s <= 2.0 else 'NOT met'})")
+        for _, res in runs:
+            prov = res.get("provenance", {})
+            print(f"    {len(prov.get('chunks', []))} chunk tasks, kernel time summed over chunks "
+                  f"{sum(prov.get('chunk_wall_time_s') or [0]):.2f} s; aggregation halves [s] "
+                  f"{json.dumps({k: round(v.get('wall_time_s', 0), 2) for k, v in prov.get('finish', {}).items()})}; "
+                  f"metrics CPU per family [s] "
+                  f"{json.dumps({k: round(v, 2) for k, v in (res.get('metrics') or {}).get('timing_s', {}).items()})}")
 
+
+def _fmt(xs) -> str:
+    return "/".join(f"{x:.2f}" for x in xs)
 
 if __name__ == "__main__":
     main()

@@ -89,8 +89,14 @@ def dedup_key(canonical_params: dict[str, Any], data_ver: str) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
-def plan_chunks(n_rovers: int, chunk_rovers: int, max_chunks: int) -> list[tuple[int, int]]:
+def plan_chunks(n_rovers: int, chunk_rovers: int, max_chunks: int, sols_per_rover: float = 0.0,
+                chunk_rover_sols: float = 0.0) -> list[tuple[int, int]]:
+    """Rover ranges [start, stop) of the chunk tasks: at least ``chunk_rovers`` rovers and
+    ``chunk_rover_sols`` expected rover-sols each (``sols_per_rover``: expected simulated sols of
+    one rover), at most ``max_chunks`` chunks. Results never depend on the chunking."""
     size = max(chunk_rovers, math.ceil(n_rovers / max_chunks))
+    if chunk_rover_sols > 0 and sols_per_rover > 0:
+        size = max(size, math.ceil(chunk_rover_sols / sols_per_rover))
     return [(s, min(n_rovers, s + size)) for s in range(0, n_rovers, size)]
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -40,25 +41,19 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
     Each file is written atomically; returns {product: path}. See :func:`save_track_products`
     and :func:`save_summary_products` for the arguments.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
     if metrics is None and result.params.metrics.enabled:
         from .metrics.mission import metrics_partial, mission_metrics
 
         partial = metrics_partial(result, climate)
         metrics = mission_metrics(result, climate, partial=partial)
         coverage = coverage if coverage is not None else partial.get("coverage")
-    # the netCDF library writes without the GIL: let it run beside the PNG rendering
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        nc_job = pool.submit(_write_netcdf, result, Path(out_dir) / PRODUCT_FILES["trajectories"])
-        paths = save_map_products(result, out_dir, terrain, coverage, netcdf=False)
-        paths.update(save_summary_products(result, out_dir, climate, metrics))
-        nc_job.result()
+    paths = save_map_products(result, out_dir, terrain, coverage)
+    paths.update(save_summary_products(result, out_dir, climate, metrics))
     return {k: paths[k] for k in PRODUCT_FILES if k in paths}
 
 
-def save_map_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None, coverage=None, *,
-                      netcdf: bool = True) -> dict[str, str]:
+def save_map_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None,
+                      coverage=None) -> dict[str, str]:
     """``trajectories.nc`` (CF-1.8 trajectories), ``map.png`` (tracks over ``terrain``; the
     built-in MOLA grid for a uniform environment, which has no relief) and, when coverage is
     computed, ``coverage.png`` (``coverage``: the run's
@@ -66,8 +61,15 @@ def save_map_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid |
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {k: str(out / PRODUCT_FILES[k]) for k in MAP_PRODUCTS}
-    if netcdf:
-        _write_netcdf(result, paths["trajectories"])
+    # the netCDF library writes without the GIL: let it run beside the PNG rendering
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        nc_job = pool.submit(_write_netcdf, result, paths["trajectories"])
+        _draw_maps(result, paths, terrain, coverage)
+        nc_job.result()
+    return paths
+
+
+def _draw_maps(result, paths: dict, terrain, coverage) -> None:
     p = result.params
     relief = terrain if terrain is not None and terrain.height_m.size > 1 else builtin_terrain()
     n = result.track_lat_deg.shape[0]
@@ -83,7 +85,6 @@ def save_map_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid |
         _coverage_png(result, paths["coverage"], coverage)
     else:
         paths.pop("coverage")
-    return paths
 
 
 def save_summary_products(result, out_dir: str | os.PathLike, climate=None, metrics: dict | None = None) -> dict[str, str]:

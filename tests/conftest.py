@@ -100,7 +100,7 @@ def worker_settings(redis_url, tmp_path_factory) -> dict:
     """Settings shared by the API under test and the worker processes (small chunks, fast limits)."""
     tag = uuid.uuid4().hex[:8]
     s = {"redis_url": redis_url, "key_prefix": f"twtest-{tag}", "queue": f"twtest-{tag}",
-         "artifacts_dir": str(tmp_path_factory.mktemp("artifacts")), "chunk_rovers": 4, "batch_rovers": 1,
+         "artifacts_dir": str(tmp_path_factory.mktemp("artifacts")), "chunk_rovers": 4, "chunk_rover_sols": 0, "batch_rovers": 1,
          "soft_time_limit_s": 120, "hard_time_limit_s": 150, "aggregate_stale_s": 5, "max_active_runs_per_key": 50}
     yield s
     _cleanup(redis_url, s["key_prefix"], s["queue"])
@@ -179,7 +179,8 @@ def api_settings(redis_url, tmp_path_factory) -> dict:
     """A prefix and queue no worker consumes: runs stay queued, queue lengths are observable."""
     tag = uuid.uuid4().hex[:8]
     s = {"redis_url": redis_url, "key_prefix": f"twapi-{tag}", "queue": f"twapi-{tag}",
-         "artifacts_dir": str(tmp_path_factory.mktemp("api-artifacts")), "chunk_rovers": 4}
+         "artifacts_dir": str(tmp_path_factory.mktemp("api-artifacts")), "chunk_rovers": 4,
+         "chunk_rover_sols": 0}
     yield s
     _cleanup(redis_url, s["key_prefix"], s["queue"])
 

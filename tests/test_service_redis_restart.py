@@ -88,7 +88,7 @@ def test_finished_and_queued_runs_survive_redis_restart(own_redis, tmp_path):
     simulate(from_dict({"mission": {"n_rovers": 1, "duration_sols": 0.01}}))  # numba's on-disk cache, once
     tag = uuid.uuid4().hex[:8]
     settings = {"redis_url": own_redis.url, "key_prefix": f"twrr-{tag}", "queue": f"twrr-{tag}",
-                "artifacts_dir": str(tmp_path / "artifacts"), "chunk_rovers": 4, "batch_rovers": 1,
+                "artifacts_dir": str(tmp_path / "artifacts"), "chunk_rovers": 4, "chunk_rover_sols": 0, "batch_rovers": 1,
                 "soft_time_limit_s": 120, "hard_time_limit_s": 150, "aggregate_stale_s": 5,
                 "worker_soft_shutdown_timeout_s": 1}
     prefix, queue = settings["key_prefix"], settings["queue"]

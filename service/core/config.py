@@ -30,6 +30,9 @@ class Settings(BaseSettings):
     max_rover_sols: float = Field(2.0e6, gt=0, description="cap on n_rovers x simulated sols per run [rover-sol]")
     max_active_runs_per_key: int = Field(20, ge=1, description="cap on queued + running runs per API key")
     chunk_rovers: int = Field(4, ge=1, description="minimum rovers per chunk task")
+    chunk_rover_sols: float = Field(800.0, ge=0, description="minimum expected work per chunk task [rover-sol]: "
+                                    "each task has a fixed cost (metrics set-up, files, Redis), so a chunk should "
+                                    "hold ~0.2 s of kernel time or more; 0 = rovers only")
     max_chunks: int = Field(32, ge=1, description="chunks per run at most (chunks grow to respect it): enough to spread "
                             "over the workers, few enough that per-task overhead stays small")
     batch_rovers: int = Field(2, ge=1, description="rovers per kernel batch: progress and cancel checks happen between batches")

@@ -152,7 +152,8 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
         raise ProblemException(429, f"{settings.max_active_runs_per_key} runs already queued or running for this key",
                                kind="too-many-runs", title="Too many active runs",
                                headers={"Retry-After": str(10 * settings.retry_after_s)})
-    chunks = sa.plan_chunks(params.mission.n_rovers, settings.chunk_rovers, settings.max_chunks)
+    chunks = sa.plan_chunks(params.mission.n_rovers, settings.chunk_rovers, settings.max_chunks,
+                            rover_sols / max(params.mission.n_rovers, 1), settings.chunk_rover_sols)
     st.create(owner=owner, params=canon, chunks=chunks, dedup_key=dkey, rover_sols_total=rover_sols, run_id=run_id,
               labels=labels)
     holder = st.claim_dedup(dkey, run_id)
