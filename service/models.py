@@ -140,10 +140,11 @@ class RunList(BaseModel):
 class RunResult(BaseModel):
     id: str
     statistics: dict[str, Any] = Field(description="sim_core.metrics.swarm_statistics: Table-10 quantities with avg/max/min/std/ci95 (units in 'definitions')")
-    metrics: dict[str, Any] = Field(default_factory=dict, description="mission metrics (later issues)")
+    metrics: dict[str, Any] = Field(default_factory=dict, description="mission metrics (sim_core.metrics.mission_metrics): "
+                                    "coverage, reachability, network, power, telemetry, timing_s [s]")
     parameters: dict[str, Any]
     provenance: dict[str, Any]
-    artifacts: dict[str, str] = Field(description="product URLs: trajectories (netCDF), map (PNG)")
+    artifacts: dict[str, str] = Field(description="product URLs: trajectories (netCDF), map, coverage and plots (PNG)")
     wall_time_s: float = Field(description="sum of chunk kernel times [s]")
     created_at: datetime
     finished_at: datetime | None = None

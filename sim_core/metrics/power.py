@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 
 from .. import marstime
@@ -78,6 +79,7 @@ NET_FLUX_COEFFS = np.array([
 ])
 #: Optical-depth range of the polynomial fit.
 TAU_MAX = 6.0
+_C0, _C1 = (np.ascontiguousarray(c) for c in NET_FLUX_COEFFS)
 
 
 def toa_flux(ls_deg) -> np.ndarray:
@@ -102,20 +104,28 @@ def cos_zenith(lat_deg, ls_deg, solar_time_h) -> np.ndarray:
 
 def net_flux(z_deg, tau, albedo) -> np.ndarray:
     """Pollack's normalised net flux function f(z, tau, al) (polynomial of Table IV, >= 0)."""
-    z = np.asarray(z_deg, float) / 100.0
-    tau = np.clip(np.asarray(tau, float), 0.0, TAU_MAX)
-    al = np.asarray(albedo, float)
-    # sum_ji C[j, i] z^j tau^i by Horner in both variables (no (..., 6) temporaries)
-    p = []
-    for coeffs in NET_FLUX_COEFFS[:2]:
-        acc = np.zeros(np.broadcast(z, tau).shape)
-        for j in range(coeffs.shape[0] - 1, -1, -1):
-            row = np.full(tau.shape, coeffs[j, -1])
-            for i in range(coeffs.shape[1] - 2, -1, -1):
-                row = row * tau + coeffs[j, i]
-            acc = acc * z + row
-        p.append(acc)
-    return np.maximum((p[0] + al * p[1]) * (1.0 - al), 0.0)
+    return _net_flux(np.asarray(z_deg, float), np.asarray(tau, float), np.asarray(albedo, float))
+
+
+@nb.vectorize(["float64(float64, float64, float64)"], cache=True)
+def _net_flux(z_deg, tau, albedo):
+    # sum_ji C[j, i] (z/100)^j tau^i by Horner in both variables; compiled: it is the costliest
+    # part of the budget, evaluated at every daylit track sample
+    if tau != tau:
+        return np.nan
+    z = z_deg / 100.0
+    t = min(max(tau, 0.0), TAU_MAX)
+    p0 = 0.0
+    p1 = 0.0
+    for j in range(5, -1, -1):
+        r0 = _C0[j, 5]
+        r1 = _C1[j, 5]
+        for i in range(4, -1, -1):
+            r0 = r0 * t + _C0[j, i]
+            r1 = r1 * t + _C1[j, i]
+        p0 = p0 * z + r0
+        p1 = p1 * z + r1
+    return max((p0 + albedo * p1) * (1.0 - albedo), 0.0)
 
 
 def irradiance_components(cosz, ls_deg, tau, albedo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
