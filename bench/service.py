@@ -15,6 +15,7 @@ computed in the chunk tasks, the network and the figures in the two aggregation 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
 import socket
@@ -133,6 +134,13 @@ def main() -> None:
               f"the in-process kernel (target <= +2 s: {'met' if wall - kernel_s <= 2.0 else 'NOT met'})")
         for _, res in runs:
             prov = res.get("provenance", {})
+            t0 = datetime.datetime.fromisoformat(res["created_at"]).timestamp()
+            done = [x for x in prov.get("chunks_finished_at") or [] if x]
+            fin = prov.get("finish", {})
+            if done and fin:
+                print(f"    timeline from POST [s]: last chunk done {max(done) - t0:.2f}; "
+                      + "; ".join(f"{k} {v['started_at'] - t0:.2f}-{v['started_at'] + v['wall_time_s'] - t0:.2f}"
+                                  for k, v in fin.items() if "started_at" in v))
             print(f"    {len(prov.get('chunks', []))} chunk tasks, kernel time summed over chunks "
                   f"{sum(prov.get('chunk_wall_time_s') or [0]):.2f} s; aggregation halves [s] "
                   f"{json.dumps({k: round(v.get('wall_time_s', 0), 2) for k, v in prov.get('finish', {}).items()})}; "

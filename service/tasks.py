@@ -1,8 +1,8 @@
 """Celery tasks: ``run_chunk`` (rovers ``start <= i < stop`` of one run) and ``aggregate``.
 
 No chord: the chunk that completes the set enqueues the two halves of the aggregation,
-``render_maps`` (trajectories.nc, map.png, coverage.png) and ``aggregate`` (mission metrics from the chunks'
-partials plus the network, stats.json, the other figures, the result); the one that finishes
+``render_maps`` (map.png, coverage.png) and ``aggregate`` (mission metrics from the chunks'
+partials plus the network, stats.json, trajectories.nc, plots.png, the result); the one that finishes
 last succeeds the run. Both are re-runnable (locks, recorded finished parts and a terminal-status
 check make each run once); ``aggregate`` renders the maps itself if that half is neither done
 nor running (a lost message), and the API's watchdog re-triggers ``aggregate`` if all chunks
@@ -108,6 +108,7 @@ def run_chunk(self, run_id: str, index: int) -> str:
         payload = sa.chunk_payload(res)
         payload["worker"] = self.request.hostname  # who computed it (diagnostics; tests check sharing)
         payload["attempt"] = attempts
+        payload["finished_at"] = time.time()  # [s since epoch] for the run's timeline
         st.put_summary(run_id, index, sa.chunk_summary(res))  # first: the chunk counts as done after
         st.put_chunk(run_id, index, payload)
         st.touch(run_id)
@@ -130,8 +131,8 @@ def _maybe_aggregate(run_id: str, n_chunks: int) -> None:
     st = store()
     if st.chunks_done(run_id) >= n_chunks:
         st.reset_aggregate_request(run_id)
-        # two halves that run in parallel where two workers are free: the netCDF and the maps need
-        # only the tracks and coverage partials; metrics, statistics and plots go with the result
+        # two halves that run in parallel where two workers are free: the maps need only the tracks
+        # and coverage partials; metrics, statistics, netCDF and plots go with the result
         q = get_settings().queue
         render_maps.apply_async((run_id,), queue=q)
         aggregate.apply_async((run_id,), queue=q)
@@ -158,19 +159,19 @@ def _merged_run(run_id: str, rec: dict, payloads: dict):
 
 
 def _render(run_id: str, rec: dict, payloads: dict, host: str) -> None:
-    """The map half: trajectories.nc, map.png, coverage.png. Call with the ``render`` lock held."""
+    """The map half: map.png, coverage.png. Call with the ``render`` lock held."""
     from sim_core.environment.build import build_environment
+    from sim_core.metrics.coverage import merge_coverage
     from sim_core.products import save_map_products
 
-    t = time.perf_counter()
-    from sim_core.metrics.coverage import merge_coverage
-
+    t, t_epoch = time.perf_counter(), time.time()
     params, merged, partials = _merged_run(run_id, rec, payloads)
     terrain, _ = build_environment(params.environment, params.rover.radius_m)
     coverage = merge_coverage([p["coverage"] for p in partials]) \
         if partials and all(p is not None and "coverage" in p for p in partials) else None
     save_map_products(merged, run_dir(run_id), terrain, coverage)
-    store().finish_part_done(run_id, "maps", {"worker": host, "wall_time_s": time.perf_counter() - t})
+    store().finish_part_done(run_id, "maps", {"worker": host, "started_at": t_epoch,
+                                              "wall_time_s": time.perf_counter() - t})
 
 
 def _try_complete(run_id: str) -> bool:
@@ -230,7 +231,7 @@ def aggregate(self, run_id: str) -> str:
         return "chunks missing"
     if not st.try_lock_aggregate(run_id, settings.hard_time_limit_s):
         return "locked"
-    t_start = time.perf_counter()
+    t_start, t_epoch = time.perf_counter(), time.time()
     try:
         if st.cancel_requested(run_id):
             st.transition(run_id, "canceled")
@@ -247,6 +248,7 @@ def aggregate(self, run_id: str) -> str:
                           "seed": params.seed, "chunks": rec["chunks"],
                           "workers": sorted({str(payloads[i].get("worker")) for i in range(n_chunks)}),
                           "chunk_wall_time_s": [payloads[i].get("wall_time_s") for i in range(n_chunks)],
+                          "chunks_finished_at": [payloads[i].get("finished_at") for i in range(n_chunks)],
                           "aggregated_by": self.request.hostname}
             result = {"statistics": swarm_statistics(merged), "metrics": metrics,
                       "provenance": provenance, "wall_time_s": merged.wall_time_s,
@@ -254,7 +256,7 @@ def aggregate(self, run_id: str) -> str:
                       "artifacts": {"trajectories": PRODUCT_FILES["trajectories"], "map": PRODUCT_FILES["map"]}}
             st.r.hincrby(st.run_key(run_id), "aggregations", 1)
             st.put_pending_result(run_id, result)
-            st.finish_part_done(run_id, "summary", {"worker": self.request.hostname,
+            st.finish_part_done(run_id, "summary", {"worker": self.request.hostname, "started_at": t_epoch,
                                                     "wall_time_s": time.perf_counter() - t_start})
         # the map half is done, running elsewhere, or (lost message, busy queue) done here
         if "maps" not in st.finished_parts(run_id) and st.try_lock(run_id, "render", settings.hard_time_limit_s):

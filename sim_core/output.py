@@ -275,6 +275,7 @@ def plot_track_map(
     lon_deg: ArrayLike,
     title: str = "",
     dpi: int = 120,
+    max_points_per_track: int = 2000,
 ) -> None:
     """Draw rover tracks over a topography grid as a PNG map, atomically.
 
@@ -293,6 +294,9 @@ def plot_track_map(
         Figure title.
     dpi : int
         Output resolution [dots per inch].
+    max_points_per_track : int
+        Tracks with more samples are drawn through every k-th one (both ends of every piece
+        kept): a map ~1000 px wide cannot show more, and drawing 10^4 vertices per track is slow.
     """
     from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -322,8 +326,10 @@ def plot_track_map(
     lats, lons = np.atleast_2d(lat_deg), np.atleast_2d(lon_deg)
     cmap = colormaps["tab10"]
     segs, cols, starts, ends = [], [], [], []
+    step = max(1, math.ceil(lats.shape[-1] / max_points_per_track))
     for r, (la, lo) in enumerate(zip(lats, lons)):
-        pieces = split_track_segments(la, lo)
+        pieces = [(p_la[k], p_lo[k]) for p_la, p_lo in split_track_segments(la, lo)
+                  for k in [np.unique(np.r_[0:p_la.size:step, p_la.size - 1])]]
         if not pieces:
             continue
         segs += [np.column_stack((p_lo, p_la)) for p_la, p_lo in pieces]
@@ -393,14 +399,23 @@ def plot_coverage_map(
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    v = np.ma.masked_invalid(np.asarray(first_visit_sol, dtype=np.float64))
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    v = np.asarray(first_visit_sol, dtype=np.float64)
+    ok = np.isfinite(v)
     fig, ax, cax = _map_figure()
     ax.set_facecolor("0.92")
     lon_e, lat_e = np.asarray(lon_edges_deg, float), np.asarray(lat_edges_deg, float)
-    # the raster is regular: an image draws in a fraction of the time of a 1.6-million-quad mesh
-    im = ax.imshow(v, extent=(lon_e[0], lon_e[-1], lat_e[0], lat_e[-1]), origin="lower", cmap="viridis",
-                   interpolation="nearest", aspect="auto")
-    fig.colorbar(im, cax=cax).set_label("First visit [sol]")
+    norm = Normalize(float(v[ok].min()), float(v[ok].max())) if ok.any() else Normalize(0.0, 1.0)
+    # the raster is regular: one RGBA image (never-covered cells transparent) draws in a fraction
+    # of the time of a 1.6-million-quad mesh or of a masked array
+    rgba = colormaps["viridis"](norm(np.where(ok, v, norm.vmin)), bytes=True)
+    rgba[..., 3] = np.where(ok, 255, 0)
+    ax.imshow(rgba, extent=(lon_e[0], lon_e[-1], lat_e[0], lat_e[-1]), origin="lower", interpolation="nearest",
+              aspect="auto")
+    fig.colorbar(ScalarMappable(norm, "viridis"), cax=cax).set_label("First visit [sol]")
     _finish_map(fig, ax, path, title, dpi)
 
 

@@ -26,11 +26,11 @@ PRODUCT_FILES = {"stats": "stats.json", "trajectories": "trajectories.nc", "map"
 COVERAGE_RASTER_DEG = 0.2
 
 
-#: Products that need the tracks (and the coverage partial) only (:func:`save_map_products`) and
-#: those that need the mission metrics (:func:`save_summary_products`): a distributed run writes
-#: both halves at once.
-MAP_PRODUCTS = ("trajectories", "map", "coverage")
-SUMMARY_PRODUCTS = ("stats", "plots")
+#: The maps, which need the tracks and the coverage partial only (:func:`save_map_products`), and
+#: the rest (:func:`save_summary_products`): a distributed run writes both halves at once. The
+#: split balances their cost on the default run (0.5-0.8 s each).
+MAP_PRODUCTS = ("map", "coverage")
+SUMMARY_PRODUCTS = ("stats", "trajectories", "plots")
 
 
 def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None,
@@ -38,7 +38,7 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
     """Write every product of a run into ``out_dir``: ``stats.json``, ``trajectories.nc``,
     ``map.png``, ``coverage.png`` (when coverage is computed) and ``plots.png``.
 
-    Each file is written atomically; returns {product: path}. See :func:`save_track_products`
+    Each file is written atomically; returns {product: path}. See :func:`save_map_products`
     and :func:`save_summary_products` for the arguments.
     """
     if metrics is None and result.params.metrics.enabled:
@@ -54,18 +54,13 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
 
 def save_map_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | None = None,
                       coverage=None) -> dict[str, str]:
-    """``trajectories.nc`` (CF-1.8 trajectories), ``map.png`` (tracks over ``terrain``; the
-    built-in MOLA grid for a uniform environment, which has no relief) and, when coverage is
-    computed, ``coverage.png`` (``coverage``: the run's
+    """``map.png`` (tracks over ``terrain``; the built-in MOLA grid for a uniform environment,
+    which has no relief) and, when coverage is computed, ``coverage.png`` (``coverage``: the run's
     :class:`~sim_core.metrics.coverage.CoveragePartial` if already at hand). Needs no metrics."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {k: str(out / PRODUCT_FILES[k]) for k in MAP_PRODUCTS}
-    # the netCDF library writes without the GIL: let it run beside the PNG rendering
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        nc_job = pool.submit(_write_netcdf, result, paths["trajectories"])
-        _draw_maps(result, paths, terrain, coverage)
-        nc_job.result()
+    _draw_maps(result, paths, terrain, coverage)
     return paths
 
 
@@ -90,22 +85,27 @@ def _draw_maps(result, paths: dict, terrain, coverage) -> None:
 def save_summary_products(result, out_dir: str | os.PathLike, climate=None, metrics: dict | None = None) -> dict[str, str]:
     """``stats.json`` (Table-10 statistics, parameters, seed, provenance and, when
     ``params.metrics.enabled``, the mission metrics: ``metrics`` if given, else computed here
-    with ``climate`` for the power budget's dust opacity) and ``plots.png``."""
+    with ``climate`` for the power budget's dust opacity), ``trajectories.nc`` (CF-1.8
+    trajectories) and ``plots.png``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    p = result.params
-    doc = {"statistics": swarm_statistics(result), "parameters": to_dict(p), "seed": p.seed,
-           "wall_time_s": result.wall_time_s, "completed": result.completed,
-           "provenance": result.provenance}
-    if metrics is None and p.metrics.enabled:
-        from .metrics.mission import mission_metrics
-
-        metrics = mission_metrics(result, climate)
-    if metrics is not None:
-        doc["metrics"] = metrics
     paths = {k: str(out / PRODUCT_FILES[k]) for k in SUMMARY_PRODUCTS}
-    write_json(paths["stats"], doc)
-    _plots_png(result, metrics or {}, paths["plots"])
+    # the netCDF library writes without the GIL: let it run beside the rest
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        nc_job = pool.submit(_write_netcdf, result, paths["trajectories"])
+        p = result.params
+        doc = {"statistics": swarm_statistics(result), "parameters": to_dict(p), "seed": p.seed,
+               "wall_time_s": result.wall_time_s, "completed": result.completed,
+               "provenance": result.provenance}
+        if metrics is None and p.metrics.enabled:
+            from .metrics.mission import mission_metrics
+
+            metrics = mission_metrics(result, climate)
+        if metrics is not None:
+            doc["metrics"] = metrics
+        write_json(paths["stats"], doc)
+        _plots_png(result, metrics or {}, paths["plots"])
+        nc_job.result()
     return paths
 
 

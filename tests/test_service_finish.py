@@ -1,5 +1,5 @@
-"""The two halves of the aggregation (``render_maps``: netCDF, track and coverage maps; ``aggregate``:
-metrics, stats, other figures, result): whichever finishes last succeeds the run, in either
+"""The two halves of the aggregation (``render_maps``: track and coverage maps; ``aggregate``:
+metrics, stats, netCDF, plots, result): whichever finishes last succeeds the run, in either
 order, and a lost or stuck half is recovered. The real task functions run here, in this
 process, on real Redis, with a queue no worker consumes (so the test decides what runs when)."""
 
@@ -41,7 +41,7 @@ def test_maps_then_summary(finish_env, api):
     run_id = _run_chunks(api, BODY)
     assert tasks.render_maps.apply(args=(run_id,)).get() == "maps done"
     assert tasks.store().get(run_id)["status"] == "running"  # half done is not done
-    assert {"trajectories.nc", "map.png", "coverage.png"} <= _products(run_id) and "stats.json" not in _products(run_id)
+    assert {"map.png", "coverage.png"} <= _products(run_id) and not {"stats.json", "trajectories.nc"} & _products(run_id)
     assert tasks.aggregate.apply(args=(run_id,)).get() == "succeeded"
     rec = tasks.store().get(run_id)
     assert rec["status"] == "succeeded"
