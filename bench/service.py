@@ -73,11 +73,10 @@ def run_service(workers: int, params: dict, repeat: int = 1) -> list[tuple[float
             for k in range(repeat):
                 t = time.perf_counter()
                 rid = _call("POST", base + "/v1/runs", dict(params, seed=params["seed"] + k))["id"]
-                while True:
-                    st = _call("GET", f"{base}/v1/runs/{rid}")
+                while True:  # long poll: the service answers as soon as the run ends
+                    st = _call("GET", f"{base}/v1/runs/{rid}?wait_s=20")
                     if st["status"] in ("succeeded", "failed", "canceled"):
                         break
-                    time.sleep(0.05)
                 wall = time.perf_counter() - t
                 if st["status"] != "succeeded":
                     raise RuntimeError(f"run ended {st['status']}: {st.get('error')}")

@@ -185,8 +185,10 @@ def _bar(status: dict, t0: float) -> str:
 
 
 def poll_until_done(http, location: str, status: dict, *, render, timeout: float, interval: float,
-                    prog: str, what: str) -> tuple[int | None, dict]:
+                    prog: str, what: str, long_poll: bool = False) -> tuple[int | None, dict]:
     """Poll ``location`` until the job (run or study) ends, drawing ``render(status)`` on stderr.
+    ``long_poll``: the endpoint takes ``?wait_s=`` (runs): the server holds each request up to
+    ``interval`` and answers as soon as the job ends, instead of the client sleeping.
 
     Returns (None, final status), or (exit code, last status) on timeout (4), an HTTP problem
     (1) or Ctrl-C (130, after asking the service to cancel the job)."""
@@ -198,8 +200,11 @@ def poll_until_done(http, location: str, status: dict, *, render, timeout: float
             if time.monotonic() - t0 > timeout:
                 print(f"\n{prog}: still {status['status']} after {timeout:g} s", file=sys.stderr)
                 return 4, status
-            time.sleep(interval)
-            code, _h, raw = http("GET", location)
+            if long_poll:
+                code, _h, raw = http("GET", f"{location}?wait_s={interval:g}")
+            else:
+                time.sleep(interval)
+                code, _h, raw = http("GET", location)
             if code != 200:
                 print(f"\n{prog}: {_problem_text(code, raw)}", file=sys.stderr)
                 return 1, status
@@ -239,7 +244,7 @@ def _submit(args) -> int:
         return 0
     t0 = time.monotonic()
     rc, status = poll_until_done(http, location, status, render=lambda st: _bar(st, t0), timeout=args.timeout,
-                                 interval=0.5, prog="tumbleweed submit", what="run")
+                                 interval=0.5, prog="tumbleweed submit", what="run", long_poll=True)
     if rc is not None:
         return rc
     sys.stderr.write(_bar(status, t0) + "\n")

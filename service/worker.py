@@ -52,7 +52,8 @@ app = celery_app
 
 @signals.worker_process_init.connect
 def _warm(**_kw) -> None:
-    """Build the default environment, load the compiled kernel and the metrics code once per pool process."""
+    """Build the default environment, load the compiled kernel, the metrics code and matplotlib once
+    per pool process."""
     import numba
 
     numba.set_num_threads(int(os.environ.get("TUMBLEWEED_NUMBA_THREADS", "1")))
@@ -68,4 +69,7 @@ def _warm(**_kw) -> None:
     p = from_dict({"mission": {"n_rovers": 1, "duration_sols": 0.05}})
     # the first chunk of the first run should not pay for imports and compiled-code loading
     chunk_metrics_partial(simulate_chunk(p, 0, 1), build_environment(p.environment, p.rover.radius_m)[1])
+    from sim_core.output import warm_up
+
+    warm_up()
     log.info("worker process %d warm", os.getpid())

@@ -28,6 +28,7 @@ __all__ = [
     "plot_track_map",
     "plot_coverage_map",
     "plot_metrics_panels",
+    "warm_up",
     "split_track_segments",
     "write_json",
     "write_trajectories_netcdf",
@@ -358,6 +359,18 @@ def _map_figure():
     ax = fig.add_axes((0.06, 0.08, 0.85, 0.84))  # the 2:1 map box fills the width
     cax = fig.add_axes((0.925, 0.16, 0.012, 0.68))
     return fig, ax, cax
+
+
+def warm_up() -> None:
+    """Draw one throw-away map in memory: the first figure of a process pays ~0.5 s for fonts and
+    the Agg backend (long-lived workers call this at start-up, not during a user's run)."""
+    import io
+
+    fig, ax, cax = _map_figure()
+    ax.set(xlim=(0, 360), ylim=(-90, 90), xticks=np.arange(0, 361, 30), yticks=np.arange(-90, 91, 30),
+           xlabel="East longitude [deg]", ylabel="Latitude [deg]", title="warm-up", aspect="equal")
+    cax.set_ylabel("x")
+    fig.savefig(io.BytesIO(), format="png", dpi=30)
 
 
 def _finish_map(fig, ax, path, title: str, dpi: int) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 import redis
@@ -184,3 +185,16 @@ def test_labels_are_stored_and_outside_the_dedup_key(api):
     assert again.json()["id"] == r.json()["id"] and again.json()["deduplicated"]  # labels are not parameters
     bad = client.post("/v1/runs", json={**body, "labels": {"bad key!": "x"}})
     assert bad.status_code == 422 and bad.headers["content-type"].startswith("application/problem+json")
+
+
+def test_long_poll_waits_for_the_end_or_the_deadline(api):
+    run_id = api.post("/v1/runs", json={"mission": {"n_rovers": 3, "duration_sols": 0.5}, "seed": 77}).json()["id"]
+    t = time.monotonic()
+    s = api.get(f"/v1/runs/{run_id}", params={"wait_s": 0.6}).json()  # nobody runs it: waits the full time
+    assert s["status"] == "queued" and 0.55 <= time.monotonic() - t < 5
+    api.delete(f"/v1/runs/{run_id}")
+    t = time.monotonic()
+    assert api.get(f"/v1/runs/{run_id}", params={"wait_s": 30}).json()["status"] == "canceled"
+    assert time.monotonic() - t < 2  # an ended run answers at once
+    p = _is_problem(api.get(f"/v1/runs/{run_id}", params={"wait_s": -1}), 422)
+    assert "wait_s" in json.dumps(p)

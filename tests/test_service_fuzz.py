@@ -36,7 +36,8 @@ class RecordingQueue(RunQueue):
 _TAG = uuid.uuid4().hex[:8]
 KEY = 'fuzz-' + _TAG
 _SETTINGS = Settings(_env_file=None, redis_url=REDIS_DB_URL, key_prefix=f"twfuzz-{_TAG}", queue=f"twfuzz-{_TAG}",
-                     warm_environment=False, max_active_runs_per_key=10**6, api_key=KEY)
+                     warm_environment=False, max_active_runs_per_key=10**6, api_key=KEY,
+                     max_wait_s=0.05)  # fuzzed long polls on never-ending runs must not stall the test
 app = create_app(_SETTINGS)
 app.state.queue = RecordingQueue()
 CALLS = {"n": 0, "5xx": 0}

@@ -48,6 +48,9 @@ def test_submit_progress_result_equals_single_process(client, worker_settings, t
         iv = partial[0]["partial"]["distance_km"]
         assert iv["n"] % 4 in (0, 2) and iv["mean"] is not None and len(iv["ci95"]) == 2
 
+    t_end = time.monotonic()
+    assert client.get(f"/v1/runs/{run_id}", params={"wait_s": 30}).json()["status"] == "succeeded"
+    assert time.monotonic() - t_end < 5  # a long poll on an ended run answers at once
     res = client.get(f"/v1/runs/{run_id}/result")
     assert res.status_code == 200
     out = res.json()
@@ -92,7 +95,10 @@ def test_submit_progress_result_equals_single_process(client, worker_settings, t
 def test_two_workers_share_one_run(client, workers, worker_settings):
     body = {"mission": {"n_rovers": 40, "duration_sols": 6}, "seed": 7}
     run_id = client.post("/v1/runs", json=body).json()["id"]
-    assert wait_status(client, run_id)["status"] == "succeeded"
+    # a long poll returns when the run ends (not after the full wait)
+    t = time.monotonic()
+    s = client.get(f"/v1/runs/{run_id}", params={"wait_s": 60}).json()
+    assert s["status"] == "succeeded" and time.monotonic() - t < 55
     r = redis.Redis.from_url(worker_settings["redis_url"], decode_responses=True)
     chunks = {int(k): json.loads(v) for k, v in r.hgetall(f"{worker_settings['key_prefix']}:run:{run_id}:chunks").items()}
     assert sorted(chunks) == list(range(10))

@@ -7,6 +7,7 @@ Cancellation is best-effort: a run whose last chunk is already done may still su
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import json
 import time
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Path as PathParam, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 
 from ... import _sim_adapter as sa
@@ -206,15 +208,29 @@ def list_runs(request: Request, st: StoreDep, _owner: OwnerDep,
 
 @router.get("/{run_id}", response_model=RunStatus, summary="Run status, progress, ETA and partial statistics",
             responses={**problem_responses(401, 404, 422)})
-def get_run(request: Request, run_id: RunId, st: StoreDep, queue: QueueDep, settings: SettingsDep, _owner: OwnerDep):
-    rec = st.get(run_id)
+async def get_run(request: Request, run_id: RunId, st: StoreDep, queue: QueueDep, settings: SettingsDep,
+                  _owner: OwnerDep,
+                  wait_s: Annotated[float, Query(ge=0, le=60, description="long poll: answer as soon as the run has "
+                                                 "ended, at the latest after wait_s [s] (capped by the server's "
+                                                 "max_wait_s); 0 answers at once")] = 0.0):
+    """Status of a run. With ``wait_s`` a client learns of the end at once instead of at its next
+    poll, and the server does the waiting with one cheap status read every 50 ms."""
+    rec = await run_in_threadpool(st.get, run_id)
     if rec is None:
         raise _not_found(run_id)
+    deadline = time.monotonic() + min(wait_s, settings.max_wait_s)
+    if rec["status"] not in TERMINAL and time.monotonic() < deadline:
+        key = st.run_key(run_id)
+        while time.monotonic() < deadline:
+            await asyncio.sleep(min(0.05, max(deadline - time.monotonic(), 0.0)))
+            if await run_in_threadpool(st.r.hget, key, "status") in TERMINAL:
+                break
+        rec = await run_in_threadpool(st.get, run_id) or rec
     try:
-        _watchdog(st, queue, rec, settings.aggregate_stale_s)
+        await run_in_threadpool(_watchdog, st, queue, rec, settings.aggregate_stale_s)
     except Exception:  # noqa: BLE001 - the watchdog must never break a status read
         pass
-    return status_body(request, st, rec)
+    return await run_in_threadpool(status_body, request, st, rec)
 
 
 @router.delete("/{run_id}", response_model=RunStatus, summary="Cancel a run (the record is kept)",
