@@ -130,7 +130,9 @@ def main() -> None:
         base = base or rate
         print(f"service, {w} worker process(es): POST -> succeeded {_fmt(walls)} s, median {wall:.2f} s, "
               f"{rate / 1e6:.2f} M rover-steps/s, speed-up {rate / base:4.2f}x; median {wall - kernel_s:+.2f} s over "
-              f"the in-process kernel (target <= +2 s: {'met' if wall - kernel_s <= 2.0 else 'NOT met'})")
+              f"the in-process kernel on {numba.get_num_threads()} threads"
+              + (f" (target <= +2 s: {'met' if wall - kernel_s <= 2.0 else 'NOT met'})"
+                 if w >= numba.get_num_threads() else ""))
         for _, res in runs:
             prov = res.get("provenance", {})
             t0 = datetime.datetime.fromisoformat(res["created_at"]).timestamp()
