@@ -54,6 +54,11 @@ def _wait_ready(base: str, timeout: float = 120.0) -> None:
 def run_service(workers: int, params: dict, repeat: int = 1) -> list[tuple[float, dict]]:
     """Start the stack with ``workers`` pool processes, post ``repeat`` runs one after the other
     (seeds params["seed"] + k: no cache hits) and return [(POST -> succeeded wall [s], result)]."""
+    return run_many(workers, [params], repeat)[0]
+
+
+def run_many(workers: int, params_list: list[dict], repeat: int = 1) -> list[list[tuple[float, dict]]]:
+    """:func:`run_service` for several parameter sets on one started stack."""
     port = _free_port()
     tag = f"bench{os.getpid()}w{workers}"
     env = dict(os.environ, TUMBLEWEED_KEY_PREFIX=tag, TUMBLEWEED_QUEUE=tag, TUMBLEWEED_NUMBA_THREADS="1")
@@ -61,30 +66,37 @@ def run_service(workers: int, params: dict, repeat: int = 1) -> list[tuple[float
     with tempfile.TemporaryDirectory() as d:
         proc = subprocess.Popen([sys.executable, "-m", "sim_core.cli", "serve", "--workers", str(workers),
                                  "--port", str(port), "--data-dir", d], env=env,
+                                cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         base = f"http://127.0.0.1:{port}"
         try:
             _wait_ready(base)
             # warm-up: every pool process loads the compiled kernel and the environment
-            warm = dict(params, seed=999_999, mission=dict(params["mission"], n_rovers=4 * workers, duration_sols=0.05))
-            rid = _call("POST", base + "/v1/runs", warm)["id"]
-            while _call("GET", f"{base}/v1/runs/{rid}")["status"] not in ("succeeded", "failed"):
-                time.sleep(0.2)
-            for k in range(repeat):
-                t = time.perf_counter()
-                rid = _call("POST", base + "/v1/runs", dict(params, seed=params["seed"] + k))["id"]
-                while True:  # long poll: the service answers as soon as the run ends
-                    st = _call("GET", f"{base}/v1/runs/{rid}?wait_s=20")
-                    if st["status"] in ("succeeded", "failed", "canceled"):
-                        break
-                wall = time.perf_counter() - t
-                if st["status"] != "succeeded":
-                    raise RuntimeError(f"run ended {st['status']}: {st.get('error')}")
-                out.append((wall, _call("GET", f"{base}/v1/runs/{rid}/result")))
+            first = params_list[0]
+            warm = dict(first, seed=999_999, mission=dict(first["mission"], n_rovers=4 * workers, duration_sols=0.05))
+            _wait_done(base, _call("POST", base + "/v1/runs", warm)["id"])
+            for params in params_list:
+                runs = []
+                for k in range(repeat):
+                    t = time.perf_counter()
+                    rid = _call("POST", base + "/v1/runs", dict(params, seed=params["seed"] + k))["id"]
+                    st = _wait_done(base, rid)
+                    wall = time.perf_counter() - t
+                    if st["status"] != "succeeded":
+                        raise RuntimeError(f"run ended {st['status']}: {st.get('error')}")
+                    runs.append((wall, _call("GET", f"{base}/v1/runs/{rid}/result")))
+                out.append(runs)
             return out
         finally:
             proc.terminate()
             proc.wait(timeout=60)
+
+
+def _wait_done(base: str, rid: str) -> dict:
+    while True:  # long poll: the service answers as soon as the run ends
+        st = _call("GET", f"{base}/v1/runs/{rid}?wait_s=20")
+        if st["status"] in ("succeeded", "failed", "canceled"):
+            return st
 
 
 def main() -> None:
@@ -151,6 +163,7 @@ def main() -> None:
 
 def _fmt(xs) -> str:
     return "/".join(f"{x:.2f}" for x in xs)
+
 
 if __name__ == "__main__":
     main()
