@@ -71,7 +71,8 @@ def _clean():
 
 
 @schema.parametrize()
-@settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+# derandomize: the same generated requests on every CI run (a failure is reproducible, never a flake)
+@settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck), database=None, derandomize=True)
 def test_api_conforms_to_its_schema(case):
     # sim_core's semantic rules (ISO dates, cross-field checks), the rover-sol cap and the list of
     # offered terrains are not expressible in JSON Schema: those schema-valid bodies get a 422
