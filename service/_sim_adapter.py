@@ -1,8 +1,9 @@
 """Everything the service needs from sim_core, in one place (sim_core itself is not edited).
 
 Chunk results cross process boundaries in two parts: the per-rover arrays as JSON in Redis
-(floats round-trip exactly through ``repr``) and the (n, n_obs) float32 track arrays as a
-compressed ``.npz`` file per chunk in the shared artifacts directory, written atomically.
+(floats round-trip exactly through ``repr``) and the (n, n_obs) float32 track arrays, with the
+chunk's mission-metric partials, as a compressed ``.npz`` file per chunk in the shared artifacts
+directory, written atomically.
 Tracks are ~1.7 MB per 100 rovers x 80 sols; Redis memory stays small and bounded.
 """
 
@@ -26,7 +27,8 @@ from sim_core.constants import SOL_S
 from sim_core.params import Environment, SimulationParams, from_dict, to_dict
 
 __all__ = ["canonical", "data_version", "dedup_key", "plan_chunks", "expected_rover_sols", "chunk_payload",
-           "write_tracks", "read_tracks", "chunk_metrics_partial", "merge_partials", "result_from_chunk", "partial_statistics", "chunk_summary", "PARTIAL_QUANTITIES"]
+           "write_tracks", "read_tracks", "chunk_metrics_partial", "merge_partials", "result_from_chunk",
+           "partial_statistics", "chunk_summary", "PARTIAL_QUANTITIES"]
 
 _SCALARS = ("rover_steps", "wall_time_s", "completed", "provenance", "params")
 

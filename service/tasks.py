@@ -1,4 +1,4 @@
-"""Celery tasks: ``run_chunk`` (rovers ``start <= i < stop`` of one run) and ``aggregate``.
+"""Celery tasks: ``run_chunk`` (rovers ``start <= i < stop`` of one run), ``render_maps`` and ``aggregate``.
 
 No chord: the chunk that completes the set enqueues the two halves of the aggregation,
 ``render_maps`` (map.png, coverage.png) and ``aggregate`` (mission metrics from the chunks'

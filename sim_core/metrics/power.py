@@ -237,7 +237,7 @@ def power_partial(result, cfg: PowerConfig | None = None, climate=None, chunk: i
         parts.append(d)
     out = {k: np.concatenate([d[k] for d in parts]) for k in parts[0]}
     out["rover_index"] = rover_index
-    return out
+    return merge_power([out])  # sorted by rover, as the summary expects
 
 
 def merge_power(parts: list[dict]) -> dict:
