@@ -139,9 +139,13 @@ class ServiceClient:
         body.setdefault("_retry_after", _retry_after(hdrs))
         return body
 
-    def status(self, run_id):
-        """``GET /v1/runs/{id}``."""
-        _, hdrs, body, final = self._request("GET", "/v1/runs/%s" % urllib.parse.quote(str(run_id)))
+    def status(self, run_id, wait_s=None):
+        """``GET /v1/runs/{id}``; ``wait_s`` [s] long-polls (the service answers as soon as the run
+        ends, at the latest after wait_s)."""
+        path = "/v1/runs/%s" % urllib.parse.quote(str(run_id))
+        if wait_s:
+            path += "?wait_s=%g" % min(float(wait_s), max(1.0, self.request_timeout_s - 5.0))
+        _, hdrs, body, final = self._request("GET", path)
         if isinstance(body, dict) and "statistics" in body and "status" not in body:  # followed a 303 to /result
             body = {"id": run_id, "status": "succeeded", "_result": body}
         if not isinstance(body, dict) or "status" not in body:
@@ -163,13 +167,13 @@ class ServiceClient:
 
     def wait(self, run_id, timeout_s=None, progress=None, sleep=time.sleep, clock=time.monotonic):
         """Poll until the run is terminal; returns the final status JSON or raises
-        :class:`RunFailed` / :class:`RunTimeout`. ``progress(status_json)`` is called after every poll."""
+        :class:`RunFailed` / :class:`RunTimeout`. ``progress(status_json)`` is called after every poll.
+        Each poll long-polls for the back-off interval, so the end of a run is seen at once."""
         timeout_s = self.timeout_s if timeout_s is None else float(timeout_s)
         t0 = clock()
         interval = self.poll_initial_s
-        last = None
+        last = self.status(run_id)
         while True:
-            last = self.status(run_id)
             if progress is not None:
                 progress(last)
             st = last.get("status")
@@ -183,7 +187,11 @@ class ServiceClient:
             ra = last.get("_retry_after")
             delay = min(interval, ra) if isinstance(ra, (int, float)) and ra > 0 else interval
             delay = min(delay, max(0.05, timeout_s - waited))
-            sleep(delay)
+            t = clock()
+            last = self.status(run_id, wait_s=delay)
+            rest = delay - (clock() - t)
+            if rest > 0.01 and last.get("status") not in ("succeeded", "failed", "canceled"):
+                sleep(rest)  # a service without long polling answered at once
             interval = min(self.poll_max_s, interval * 1.5)
 
     def run(self, params, timeout_s=None, progress=None):
