@@ -14,6 +14,7 @@ import random
 import shutil
 import socket
 import threading
+import time
 from pathlib import Path
 
 import capellambse
@@ -261,10 +262,16 @@ def test_wait_timeout_then_409_then_cancel(client):
         with pytest.raises(ProblemError) as ei:
             client.result(run["id"])
         assert ei.value.status == 409
+        # the client long-polls: a status with wait_s is held by the service while the run goes on
+        t = time.monotonic()
+        assert client.status(run["id"], wait_s=0.8)["status"] in ("queued", "running")
+        assert time.monotonic() - t >= 0.7
     finally:
         client.cancel(run["id"])
+    t = time.monotonic()
     with pytest.raises(RunFailed, match="canceled"):
         client.wait(run["id"], timeout_s=120)
+    assert time.monotonic() - t < 10  # an ended run answers at once
 
 
 def test_progress_is_reported_while_polling(client):
