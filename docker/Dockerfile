@@ -11,6 +11,9 @@ COPY service ./service
 RUN python3 -m venv /opt/venv && /opt/venv/bin/pip install -q '.[service]'
 
 FROM python:3.11-slim AS runtime
+# the commit the image was built from, for every run's provenance (the image has no git):
+#   TUMBLEWEED_COMMIT=$(git rev-parse HEAD) docker compose -f docker/docker-compose.yml build
+ARG TUMBLEWEED_COMMIT=unknown
 # fixed UID/GID so the shared artifacts volume has a predictable owner
 RUN groupadd --gid 10001 tumbleweed \
     && useradd --uid 10001 --gid 10001 --create-home --shell /usr/sbin/nologin tumbleweed \
@@ -19,6 +22,7 @@ RUN groupadd --gid 10001 tumbleweed \
 COPY --from=build /opt/venv /opt/venv
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
+    TUMBLEWEED_COMMIT=${TUMBLEWEED_COMMIT} \
     TUMBLEWEED_ARTIFACTS_DIR=/artifacts \
     NUMBA_CACHE_DIR=/var/cache/tumbleweed/numba \
     MPLCONFIGDIR=/var/cache/tumbleweed/matplotlib

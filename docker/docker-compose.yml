@@ -31,6 +31,8 @@ services:
     build:
       context: ..
       dockerfile: docker/Dockerfile
+      args:
+        TUMBLEWEED_COMMIT: ${TUMBLEWEED_COMMIT:-unknown}  # TUMBLEWEED_COMMIT=$(git rev-parse HEAD) docker compose ...
     image: tumbleweed-service:latest
     command: ["uvicorn", "service.main:app", "--host", "0.0.0.0", "--port", "8000", "--proxy-headers"]
     environment: *service-env

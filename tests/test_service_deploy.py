@@ -48,6 +48,8 @@ def test_compose_file():
     assert grace > float(w["environment"]["TUMBLEWEED_WORKER_SOFT_SHUTDOWN_TIMEOUT_S"]) + 10
     assert set(c["volumes"]) >= {"redis-data", "artifacts"}
     assert s["api"]["build"]["dockerfile"] == "docker/Dockerfile"
+    # the image carries the commit it was built from (provenance; the image has no git)
+    assert s["api"]["build"]["args"]["TUMBLEWEED_COMMIT"].startswith("${TUMBLEWEED_COMMIT")
     assert all(p.startswith("127.0.0.1:") for p in s["api"]["ports"])  # loopback unless changed on purpose
 
 
@@ -65,6 +67,9 @@ def test_dockerfile():
     runs = " ".join(i["value"] for i in instr if i["instruction"] == "RUN")
     # the README's install step (venv + pip install of this project), with the service extra
     assert "python3 -m venv" in runs and "pip install -q '.[service]'" in runs
+    args = [i["value"] for i in final if i["instruction"] == "ARG"]
+    envs = " ".join(i["value"] for i in final if i["instruction"] == "ENV")
+    assert any(a.startswith("TUMBLEWEED_COMMIT") for a in args) and "TUMBLEWEED_COMMIT=${TUMBLEWEED_COMMIT}" in envs
     paths = [i["value"].split()[0] for i in instr if i["instruction"] == "COPY" and "--from" not in i["value"]]
     for p in paths:
         assert (ROOT / p).exists(), p
