@@ -158,9 +158,10 @@ def mission_metrics(result, climate=None, partial: dict | None = None) -> dict:
                  "network": lambda p: network_metrics(result, cfg.network),
                  "power": lambda p: power_summary(p, cfg.power, _tau_description(cfg.power, climate)),
                  "telemetry": lambda p: telemetry_summary(p, cfg.telemetry, cfg.network)}
+    enabled = set(_families(cfg)) | ({"network"} if cfg.network.enabled else set())
     timing = {}
     for name in ("coverage", "reachability", "network", "power", "telemetry"):
-        if name not in _families(cfg) and not (name == "network" and cfg.network.enabled):
+        if name not in enabled:
             continue
         w = time.perf_counter()
         out[name] = summaries[name](partial.get(name))

@@ -138,9 +138,9 @@ def irradiance_components(cosz, ls_deg, tau, albedo) -> tuple[np.ndarray, np.nda
     c, ls, tu, al = (np.broadcast_to(np.asarray(x, float), shape)[up] for x in (cosz, ls_deg, tau, albedo))
     z = np.degrees(np.arccos(np.clip(c, -1, 1)))
     gob = toa_flux(ls)
-    gh[up] = gob * c * net_flux(z, tu, al) / (1.0 - al)
-    gb[up] = gob * np.exp(-np.clip(tu, 0, None) / c)
-    gdh[up] = np.maximum(gh[up] - gb[up] * c, 0.0)
+    gh_up = gob * c * net_flux(z, tu, al) / (1.0 - al)
+    gb_up = gob * np.exp(-np.clip(tu, 0, None) / c)
+    gh[up], gb[up], gdh[up] = gh_up, gb_up, np.maximum(gh_up - gb_up * c, 0.0)
     return gh, gb, gdh
 
 
