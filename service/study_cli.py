@@ -134,7 +134,7 @@ def _local(spec_raw: dict, out: str | None, rows: int = 40) -> int:
 
 
 def _study(args) -> int:
-    from .cli import _Http, _problem_text, poll_until_done
+    from .client import Http, poll_until_done, problem_text
 
     try:
         raw = _load(args.spec)
@@ -143,14 +143,14 @@ def _study(args) -> int:
         return 2
     if args.local:
         return _local(raw, args.out, args.rows)
-    http = _Http(args.url, args.api_key)
+    http = Http(args.url, args.api_key)
     try:
         code, hdrs, body = http("POST", "/v1/studies", raw)
     except urllib.error.URLError as exc:
         print(f"tumbleweed study: cannot reach {args.url}: {exc.reason}", file=sys.stderr)
         return 3
     if code != 202:
-        print(f"tumbleweed study: rejected: {_problem_text(code, body)}", file=sys.stderr)
+        print(f"tumbleweed study: rejected: {problem_text(code, body)}", file=sys.stderr)
         return 2
     status = json.loads(body)
     location = hdrs.get("Location") or hdrs.get("location") or f"/v1/studies/{status['id']}"
@@ -177,7 +177,7 @@ def _study(args) -> int:
         return 1
     code, _h, body = http("GET", location + "/result")
     if code != 200:
-        print(f"tumbleweed study: {_problem_text(code, body)}", file=sys.stderr)
+        print(f"tumbleweed study: {problem_text(code, body)}", file=sys.stderr)
         return 1
     res = json.loads(body)
     _print_summary(res, args.rows)

@@ -77,7 +77,7 @@ def _euler_step_limit_s(params, climate) -> float:
     import numpy as np
 
     rho = float(np.exp(np.max(climate.ln_density0)))
-    speed = np.hypot(climate.wind_east_ms, climate.wind_north_ms)
+    speed = climate.wind_factor * np.hypot(climate.wind_east_ms, climate.wind_north_ms)
     dv = max(float(np.percentile(speed, 95)), 0.1)
     r = params.rover
     return 2.0 * r.mass_kg / (rho * r.area_m2 * r.drag_coefficient * dv)

@@ -55,12 +55,20 @@ def test_height_follows_the_neutral_log_profile():
     f = math.log(1.4 / ROUGHNESS_M) / math.log(2.5 / ROUGHNESS_M)
     np.testing.assert_allclose(a["u_east_ms"], f * b["u_east_ms"], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(a["density_kgm3"], b["density_kgm3"])
-    # at_height moves a built grid the same way (winds and their SDs)
+    # at_height moves a built grid the same way (winds and their SDs), by its wind_factor: the
+    # arrays and the packed kernel grid are shared, not copied
     _, g = build_environment(env, 2.5)
     g14 = at_height(g, 1.4, from_height_m=2.5)
-    np.testing.assert_allclose(g14.wind_east_ms, f * g.wind_east_ms, rtol=1e-6)
-    np.testing.assert_allclose(g14.wind_sd_north_ms, f * g.wind_sd_north_ms, rtol=1e-6)
-    np.testing.assert_array_equal(g14.ln_density0, g.ln_density0)
+    assert g14.wind_factor == pytest.approx(f * g.wind_factor, rel=1e-12)
+    assert g14.wind_east_ms is g.wind_east_ms and g14.kernel_arrays()[0] is g.kernel_arrays()[0]
+    assert g14.checksum() != g.checksum()  # a run's provenance still tells the heights apart
+    (f14, c14), (fg, cg) = g14.kernel_arrays(), g.kernel_arrays()
+    for ls, ut, lat, lon in ((100.0, 3.0, 4.5, 135.6), (250.0, 13.0, -40.0, 300.0)):
+        s14 = climate_sample(ls, ut, lat, lon, f14, c14, True)
+        sg = climate_sample(ls, ut, lat, lon, fg, cg, True)
+        np.testing.assert_allclose([s14[0], s14[1], s14[3], s14[4]], f * np.array([sg[0], sg[1], sg[3], sg[4]]),
+                                   rtol=1e-12)
+        assert s14[2] == sg[2]  # density is not moved
     p = from_dict({"rover": {"radius_m": REFERENCE_HEIGHT_M}})  # a SimulationParams: its radius is the centre
     c = sim_core.climate_at(p, 4.5, 135.6, 100.0, np.arange(24.0))
     f = math.log(REFERENCE_HEIGHT_M / ROUGHNESS_M) / math.log(2.5 / ROUGHNESS_M)
@@ -147,3 +155,17 @@ def test_grid_method_is_the_same_sampler():
     fields, cgeom = climate.kernel_arrays()
     q = climate_sample(50.0, (12.0 - 20.0) % 24.0, 10.0, 300.0, fields, cgeom, False)[2]
     assert float(flat["density_kgm3"]) == pytest.approx(math.exp(q), rel=1e-12)
+
+
+def test_a_run_at_any_radius_sees_the_climate_built_at_that_height():
+    """The shared grid moved by a factor gives the run a grid built directly at the rover's
+    height gives (the two differ only in float32 rounding of the winds)."""
+    from sim_core.environment.climate import reference_climate
+
+    p = from_dict({"rover": {"radius_m": 3.3}, "mission": {"n_rovers": 3, "duration_sols": 1}, "seed": 7})
+    terrain, moved = build_environment(p.environment, 3.3)
+    direct = reference_climate(terrain, height_m=3.3)
+    assert moved.wind_factor != 1.0 and direct.wind_factor == 1.0
+    a, b = simulate(p), simulate(p, environment=(terrain, direct))
+    assert np.all(a.distance_m > 0)
+    np.testing.assert_allclose(a.distance_m, b.distance_m, rtol=1e-3)

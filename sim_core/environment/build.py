@@ -6,7 +6,7 @@ import functools
 import os
 
 from ..params import Environment
-from .climate import ClimateGrid, reference_climate, uniform_climate
+from .climate import REFERENCE_HEIGHT_M, ClimateGrid, at_height, reference_climate, uniform_climate
 from .mcd import read_mcd
 from .terrain import TerrainGrid, constant_slope_terrain, flat_terrain, load_terrain
 
@@ -18,12 +18,18 @@ def _terrain(terrain_spec: str) -> TerrainGrid:
     return load_terrain(None if terrain_spec == "builtin" else terrain_spec)
 
 
-@functools.lru_cache(maxsize=4)
-def _reference_at(terrain_spec: str, variant: str, height_m: float) -> tuple[TerrainGrid, ClimateGrid]:
-    # built directly at the height (a few seconds) rather than scaled from a cached base grid:
-    # a run holds one grid, not two
+@functools.lru_cache(maxsize=2)
+def _reference(terrain_spec: str, variant: str) -> tuple[TerrainGrid, ClimateGrid]:
     terrain = _terrain(terrain_spec)
-    return terrain, reference_climate(terrain, variant=variant, height_m=height_m)
+    return terrain, reference_climate(terrain, variant=variant, height_m=REFERENCE_HEIGHT_M)
+
+
+@functools.lru_cache(maxsize=64)
+def _reference_at(terrain_spec: str, variant: str, height_m: float) -> tuple[TerrainGrid, ClimateGrid]:
+    # one grid per process, moved to each rover height by a factor (shares every array): a
+    # study over rover.radius_m builds and packs the climate once instead of ~2 s per case
+    terrain, base = _reference(terrain_spec, variant)
+    return terrain, at_height(base, height_m)
 
 
 @functools.lru_cache(maxsize=8)

@@ -84,6 +84,10 @@ class ClimateGrid:
         climate's varies with local time), drives the stochastic perturbations.
     surface_sw_flux_wm2 : main shape or None, downward short-wave flux at the surface [W/m^2].
     scale_height_m : hydrostatic scale height used for the height correction [m].
+    wind_factor : multiplies the wind and wind-SD arrays wherever they are read (the kernel,
+        :func:`sim_core.climate_at`) [-]. :func:`at_height` moves a grid to another height by
+        setting it, sharing every array (and the packed kernel arrays) with the grid it came from:
+        a study over the rover radius builds and packs the climate once, not once per case.
     name, source : description and provenance.
     """
 
@@ -102,6 +106,7 @@ class ClimateGrid:
     wind_sd_east_ms: np.ndarray | None = None
     wind_sd_north_ms: np.ndarray | None = None
     surface_sw_flux_wm2: np.ndarray | None = None
+    wind_factor: float = 1.0
 
     def __post_init__(self) -> None:
         shape = (len(self.ls_deg), len(self.ut_h), len(self.lat_deg), len(self.lon_deg))
@@ -121,16 +126,28 @@ class ClimateGrid:
             _regular(getattr(self, ax), ax)
 
     def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Cached :meth:`_pack` (a grid is immutable; packing 100 MB costs ~0.3 s)."""
+        """(fields, cgeom) for the kernel: the cached :meth:`_pack` (a grid is immutable; packing
+        100 MB costs ~0.3 s) and cgeom = the 4 axis (origin, 1/step) pairs + ``wind_factor``."""
         cached = self.__dict__.get("_kernel_cache")
         if cached is None:
-            cached = self._pack()
+            fields, geo = self._packed()[:2]
+            cached = (fields, np.append(geo, float(self.wind_factor)))
             object.__setattr__(self, "_kernel_cache", cached)  # frozen dataclass: memo only
         return cached
 
+    def _packed(self) -> tuple[np.ndarray, np.ndarray, str]:
+        """(fields, axis geometry, SHA-256 of fields), memoised; shared by the grids at_height makes."""
+        packed = self.__dict__.get("_packed_cache")
+        if packed is None:
+            fields, geo = self._pack()
+            packed = (fields, geo, hashlib.sha256(fields.tobytes()).hexdigest())
+            object.__setattr__(self, "_packed_cache", packed)
+        return packed
+
     def _pack(self) -> tuple[np.ndarray, np.ndarray]:
-        """(fields, cgeom) for the kernel: fields (n_lat, n_lon, n_season, n_ut, 5) float32 of
-        (u, v, ln rho0, sd_u, sd_v), place-major for cache locality; cgeom the 4 axis (origin, 1/step) pairs."""
+        """(fields, geo): fields (n_lat, n_lon, n_season, n_ut, 5) float32 of (u, v, ln rho0,
+        sd_u, sd_v) as stored (``wind_factor`` not applied), place-major for cache locality;
+        geo the 4 axis (origin, 1/step) pairs."""
         shape = self.wind_east_ms.shape
         sd = []
         for a in (self.wind_sd_east_ms, self.wind_sd_north_ms):
@@ -150,9 +167,9 @@ class ClimateGrid:
         cached = self.__dict__.get("_checksum_cache")
         if cached is not None:
             return cached
-        fields, geo = self.kernel_arrays()
-        h = hashlib.sha256(fields.tobytes())
-        h.update(geo.tobytes())
+        _, cgeom = self.kernel_arrays()
+        h = hashlib.sha256(self._packed()[2].encode())  # the fields' own hash: 100 MB hashed once
+        h.update(cgeom.tobytes())  # axes and wind_factor
         h.update(np.float64(self.scale_height_m).tobytes())
         object.__setattr__(self, "_checksum_cache", h.hexdigest())
         return h.hexdigest()
@@ -168,7 +185,8 @@ class ClimateGrid:
         return climate_at(pair, lat_deg, lon_deg, ls_deg, local_time_h, samples=samples, seed=seed)
 
     def replace(self, **changes) -> "ClimateGrid":
-        """A copy with some fields changed (its kernel arrays are packed afresh)."""
+        """A copy with some fields changed (its kernel arrays are packed afresh; ``wind_factor``
+        is kept unless changed, and applies to new wind arrays too)."""
         return dataclasses.replace(self, **changes)
 
 
@@ -217,13 +235,14 @@ def at_height(grid: ClimateGrid, height_m: float, from_height_m: float = REFEREN
     f = log_profile_factor(height_m, from_height_m, z0_m)
     if f == 1.0:
         return grid
-    sd = {k: None if getattr(grid, k) is None else (getattr(grid, k) * f).astype(np.float32)
-          for k in ("wind_sd_east_ms", "wind_sd_north_ms")}
-    return grid.replace(wind_east_ms=(grid.wind_east_ms * f).astype(np.float32),
-                        wind_north_ms=(grid.wind_north_ms * f).astype(np.float32), **sd,
-                        name=grid.name.replace(f"at {from_height_m:g} m", f"at {height_m:g} m"),
-                        source=grid.source + f"; winds moved {from_height_m:g} -> {height_m:g} m "
-                                              f"(neutral log profile, z0 = {z0_m:g} m)")
+    # the factor rides along (ClimateGrid.wind_factor) instead of scaled copies of the arrays:
+    # every height shares one packed grid (no rebuild, no 100 MB copy per rover radius)
+    moved = grid.replace(wind_factor=grid.wind_factor * f,
+                         name=grid.name.replace(f"at {from_height_m:g} m", f"at {height_m:g} m"),
+                         source=grid.source + f"; winds moved {from_height_m:g} -> {height_m:g} m "
+                                               f"(neutral log profile, z0 = {z0_m:g} m)")
+    object.__setattr__(moved, "_packed_cache", grid._packed())
+    return moved
 
 
 # ----------------------------------------------------------------- the analytic circulation

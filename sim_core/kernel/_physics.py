@@ -310,8 +310,9 @@ def climate_sample(ls, ut, lat, lon, fields, cgeom, with_sd):
 
     ``fields`` is (n_lat, n_lon, n_season, n_ut, 5) float32 holding (u, v, ln rho0, su, sv): place-major,
     so a rover that stays in a cell for hours reads the same few kilobytes.
-    ``cgeom`` = (ls0, 1/dls, ut0, 1/dut, lat0, 1/dlat, lon0, 1/dlon) (inverse steps: the hot
-    loop multiplies). Season [deg Ls] and UT [h] are cyclic, longitude cyclic, latitude
+    ``cgeom`` = (ls0, 1/dls, ut0, 1/dut, lat0, 1/dlat, lon0, 1/dlon, wind factor) (inverse
+    steps: the hot loop multiplies; the wind factor [-] scales u, v, su, sv: the log-profile
+    move of the grid to the rover's height, ClimateGrid.wind_factor). Season [deg Ls] and UT [h] are cyclic, longitude cyclic, latitude
     clamped. Linear in every axis (ln rho: log-linear rho).
     """
     ny, nx, ns, nt = fields.shape[0], fields.shape[1], fields.shape[2], fields.shape[3]
@@ -343,7 +344,8 @@ def climate_sample(ls, ut, lat, lon, fields, cgeom, with_sd):
                         + w10 * fields[yc, xc, s1, t0, 3] + w11 * fields[yc, xc, s1, t1, 3])
             sv += wc * (w00 * fields[yc, xc, s0, t0, 4] + w01 * fields[yc, xc, s0, t1, 4]
                         + w10 * fields[yc, xc, s1, t0, 4] + w11 * fields[yc, xc, s1, t1, 4])
-    return u, v, q, su, sv
+    f = cgeom[8]
+    return f * u, f * v, q, f * su, f * sv
 
 
 @nb.njit(cache=True, fastmath=FASTMATH)
