@@ -16,6 +16,7 @@ Keys (``P`` = ``settings.key_prefix``)::
                             created_at/started_at/finished_at/updated_at/last_tick_at, error, result (JSON)
     P:study:{id}:cases      hash case index -> {status, run_id, deduplicated, responses, error} JSON
     P:study:{id}:inflight   set of case indices whose run is queued or running
+    P:study:{id}:fullruns   hash case index -> run id of a batched case run in full
     P:study:{id}:lock       driver lock (SET NX EX): one tick at a time
     P:studies               sorted set id -> created_at
 """
@@ -153,6 +154,14 @@ class StudyStore:
     def set_case(self, study_id: str, index: int, case: dict) -> None:
         self.r.hset(self.key(study_id, "cases"), str(index), json.dumps(json_safe(case)))
         self.r.expire(self.key(study_id, "cases"), self.ttl)
+
+    def full_run(self, study_id: str, index: int) -> str | None:
+        """Run id of a batched case run in full (POST /v1/studies/{id}/cases/{i}/run), if any."""
+        return self.r.hget(self.key(study_id, "fullruns"), str(index))
+
+    def set_full_run(self, study_id: str, index: int, run_id: str) -> None:
+        self.r.hset(self.key(study_id, "fullruns"), str(index), run_id)
+        self.r.expire(self.key(study_id, "fullruns"), self.ttl)
 
     def inflight(self, study_id: str) -> set[int]:
         return {int(x) for x in self.r.smembers(self.key(study_id, "inflight"))}

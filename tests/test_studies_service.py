@@ -222,6 +222,22 @@ def test_batched_study_cases_at_a_chosen_precision(client, worker_settings):
         fixed = _local({**spec["base"], "mission": {**spec["base"]["mission"], "n_rovers": n, "precision": {}},
                         "rover": {"radius_m": row["factors"]["rover.radius_m"]}})
         assert mean == fixed["distance_km"]["avg"]
+    # a batched case run in full: an ordinary run of the case's parameters at its final rover count
+    sid, row = done["id"], rows[1]
+    case = client.get(f"/v1/studies/{sid}/cases/1").json()
+    assert case["factors"] == row["factors"] and case["parameters"]["rover"]["radius_m"] == row["factors"]["rover.radius_m"]
+    assert case["status"] == "succeeded" and case["run_id"] is None and case["precision"]["n_rovers"] == row["n_rovers"]
+    r = client.post(case["links"]["run_in_full"])
+    assert r.status_code == 202, r.text
+    run = _wait(client, r.headers["location"])
+    assert run["status"] == "succeeded" and run["labels"] == {"study": sid, "study_case": "1"}
+    result = client.get(f"/v1/runs/{run['id']}/result").json()
+    assert result["parameters"]["mission"]["n_rovers"] == row["n_rovers"]
+    assert result["statistics"]["distance_km"]["avg"] == row["responses"]["statistics.distance_km.avg"]
+    again = client.post(case["links"]["run_in_full"])
+    assert again.status_code == 200 and again.json()["id"] == run["id"]
+    assert client.get(f"/v1/studies/{sid}/cases/1").json()["links"]["run"].endswith(f"/v1/runs/{run['id']}")
+    assert _problem(client.get(f"/v1/studies/{sid}/cases/2"), 404)["detail"].endswith("not 2")
 
 
 def test_cancel_right_after_submission_stays_canceled(api, api_settings):

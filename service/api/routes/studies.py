@@ -18,7 +18,7 @@ from fastapi import APIRouter, Path as PathParam, Query, Request, Response
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from ...models import Problem, StudyBaseParameters
+from ...models import Problem, RunStatus, StudyBaseParameters
 from ... import studies as S
 from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, check_study_cost, require_owner
 from ..problems import ProblemException, problem_responses
@@ -150,6 +150,26 @@ class StudyResult(BaseModel):
     artifacts: dict[str, str]
     created_at: datetime
     finished_at: datetime | None = None
+
+
+class StudyCase(BaseModel):
+    index: int = Field(description="case index in the design (row of the table)")
+    study_id: str
+    factors: dict[str, Any] = Field(description="the case's factor values, at their dotted parameter names")
+    seed: int | None = Field(None, description="the case's seed")
+    parameters: dict[str, Any] = Field(description="the case's full parameter set (base + factor values + seed), "
+                                       "a POST /v1/runs body")
+    status: Literal["pending", "submitted", "succeeded", "failed"]
+    responses: dict[str, float | None] = Field(default_factory=dict, description="response values (units as the "
+                                               "quantities named in the path)")
+    stderr: dict[str, float | None] = Field(default_factory=dict, description="Monte Carlo standard error of each "
+                                            "response, where it has one (unit of the response)")
+    n_rovers: int | None = Field(None, description="rovers the case ran (mission.precision: the final count) [-]")
+    precision: dict[str, Any] | None = Field(None, description="mission.precision: the PrecisionReport of the case")
+    error: Problem | None = None
+    run_id: str | None = Field(None, description="the case's full run: execution runs, or a batched case "
+                                                 "run in full with POST .../run")
+    links: dict[str, str] = Field(default_factory=dict)
 
 
 def _ts(x: float | None) -> datetime | None:
@@ -335,3 +355,75 @@ def get_study_artifact(study_id: StudyId,
     if not Path(path).is_file():
         raise ProblemException(404, f"{name} of study {study_id} is no longer stored", kind="artifact-missing")
     return FileResponse(path, media_type=ARTIFACTS[name], filename=f"{study_id}-{name}")
+
+
+def _case_index(ss: S.StudyStore, study_id: str, index: int) -> tuple[dict, Any, Any]:
+    rec = ss.get(study_id)
+    if rec is None:
+        raise _not_found(study_id)
+    spec, design = S.spec_and_design(study_id, rec["spec"])
+    if not 0 <= index < len(design):
+        raise ProblemException(404, f"study {study_id} has cases 0..{len(design) - 1}, not {index}",
+                               kind="case-not-found", title="Case not found")
+    return rec, spec, design
+
+
+def _case_body(request: Request, ss: S.StudyStore, study_id: str, index: int, spec, design) -> dict:
+    from sim_core.studies import case_parameters
+
+    c = ss.cases(study_id).get(index) or {"status": "pending"}
+    run_id = c.get("run_id") or ss.full_run(study_id, index)
+    links = {"study": str(request.url_for("get_study", study_id=study_id)),
+             "self": str(request.url_for("get_study_case", study_id=study_id, index=index)),
+             "run_in_full": str(request.url_for("run_study_case", study_id=study_id, index=index))}
+    if run_id:
+        links["run"] = str(request.url_for("get_run", run_id=run_id))
+    values = {k: (v.item() if hasattr(v, "item") else v) for k, v in design.cases[index].items()}
+    seed = design.seeds[index]
+    return {"index": index, "study_id": study_id, "factors": values, "seed": None if seed is None else int(seed),
+            "parameters": case_parameters(spec, design.cases[index], seed), "status": c["status"],
+            "responses": c.get("responses") or {}, "stderr": c.get("stderr") or {}, "n_rovers": c.get("n_rovers"),
+            "precision": c.get("precision"), "error": c.get("error"), "run_id": run_id, "links": links}
+
+
+CaseIndex = Annotated[int, PathParam(ge=0, le=10_000_000, description="case index (row of the table)")]
+
+
+@router.get("/{study_id}/cases/{index}", response_model=StudyCase, summary="One case: factors, parameters, responses",
+            responses={**problem_responses(401, 404, 422)})
+def get_study_case(request: Request, study_id: StudyId, index: CaseIndex, st: StoreDep, settings: SettingsDep,
+                   _owner: OwnerDep):
+    ss = _ss(st, settings)
+    _, spec, design = _case_index(ss, study_id, index)
+    return _case_body(request, ss, study_id, index, spec, design)
+
+
+@router.post("/{study_id}/cases/{index}/run", status_code=202, response_model=RunStatus,
+             summary="Run one case in full (maps, netCDF, mission metrics) as an ordinary run",
+             responses={200: {"model": RunStatus, "description": "the case's run exists already"},
+                        **problem_responses(401, 404, 409, 413, 422, 429, 503)})
+def run_study_case(request: Request, response: Response, study_id: StudyId, index: CaseIndex, st: StoreDep,
+                   queue: QueueDep, settings: SettingsDep, owner: OwnerDep):
+    """A batched case keeps statistics only; this submits its parameters through ``POST /v1/runs``
+    (same admission, dedup and run cache: the numbers are the case's, bit for bit) with labels
+    ``study`` and ``study_case``. A case that reached ``mission.precision`` runs with its final
+    rover count (identical statistics; the precision loop is not repeated). 200 with the existing
+    run when the case has one (execution ``runs``, or run in full before)."""
+    from ...models import RunRequest
+    from . import runs
+
+    ss = _ss(st, settings)
+    _, spec, design = _case_index(ss, study_id, index)
+    body = _case_body(request, ss, study_id, index, spec, design)
+    if body["run_id"] and st.get(body["run_id"]) is not None:
+        response.status_code = 200
+        response.headers["Location"] = f"{settings.api_v1_str}/runs/{body['run_id']}"
+        return runs.status_body(request, st, st.get(body["run_id"]), caller=owner, admins=settings.admins)
+    params = body["parameters"]
+    if body.get("precision") and body.get("n_rovers"):  # the case's final count, fixed
+        params = {**params, "mission": {**params.get("mission", {}), "n_rovers": int(body["n_rovers"])}}
+        params["mission"].pop("precision", None)
+    req = RunRequest.model_validate({**params, "labels": {"study": study_id, "study_case": str(index)}})
+    status = runs.submit_run(request, response, req, settings, st, queue, owner, None)
+    ss.set_full_run(study_id, index, status["id"])
+    return status
