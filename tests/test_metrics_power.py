@@ -50,7 +50,7 @@ def test_declination_and_zenith():
     assert declination_deg(270.0) == pytest.approx(-24.936)
     assert cos_zenith(0.0, 0.0, 12.0) == pytest.approx(1.0)  # equinox noon at the equator
     assert cos_zenith(0.0, 0.0, 6.0) == pytest.approx(0.0, abs=1e-12)  # sunrise
-    assert cos_zenith(22.3, 120.0, 12.0) == pytest.approx(math.cos(math.radians(22.3 - declination_deg(120.0))))
+    assert cos_zenith(120.0, 22.3, 12.0) == pytest.approx(math.cos(math.radians(22.3 - declination_deg(120.0))))
 
 
 def test_net_flux_polynomial_reproduces_pollack_tables():
@@ -74,7 +74,7 @@ def test_daily_insolation_published_table_iv():
 def test_marsrad_readme_case_noon_global_irradiance():
     # VL1, Ls 120, phi 22.3, noon, tau 0.4, albedo 0.1. No published G_h was found for this case;
     # reference = G_ob cos z f / (1 - al) with f interpolated in the published Table III (tau 0.4).
-    cz = cos_zenith(22.3, 120.0, 12.0)
+    cz = cos_zenith(120.0, 22.3, 12.0)
     z = math.degrees(math.acos(cz))
     f_tab = np.interp(z, Z_T3, T3_AL01[0.4])
     ref = toa_flux(120.0) * cz * f_tab / 0.9
@@ -84,7 +84,7 @@ def test_marsrad_readme_case_noon_global_irradiance():
 
 def test_components_and_orientation_factors():
     cz = np.array([1.0, 0.5, 0.1, -0.2])
-    gh, gb, gdh = irradiance_components(cz, 90.0, 0.5, 0.2)
+    gh, gb, gdh = irradiance_components(90.0, cz, 0.5, 0.2)
     assert gb == pytest.approx(np.r_[toa_flux(90.0) * np.exp(-0.5 / cz[:3]), 0.0])
     assert gdh == pytest.approx(np.maximum(gh - gb * np.maximum(cz, 0), 0))
     assert gh[-1] == 0 and gb[-1] == 0

@@ -1,7 +1,8 @@
 """Solar power budget after Appelbaum & Flood (NASA TM-102299 1989, TM-103623 "Update 1990").
 
 Irradiance (W m^-2) at areocentric longitude Ls, latitude phi, Mars solar time T (Mars hours,
-1/24 sol, the papers' convention), dust optical depth tau and albedo al:
+1/24 sol, the papers' convention), dust optical depth tau and albedo al (every function here takes
+them in that one order: ls_deg, lat_deg, solar_time_h or cos z, tau, albedo):
 
 * top of atmosphere, normal to the sun: G_ob = 590 (1 + e cos(Ls - 248 deg))^2 / (1 - e^2)^2,
   e = 0.093377 (590 = 1371 / 1.5236915^2): 494 (aphelion) to 718 W m^-2 (perihelion);
@@ -96,8 +97,8 @@ def declination_deg(ls_deg) -> np.ndarray:
     return np.degrees(np.arcsin(math.sin(math.radians(OBLIQUITY_DEG)) * np.sin(np.radians(np.asarray(ls_deg, float)))))
 
 
-def cos_zenith(lat_deg, ls_deg, solar_time_h) -> np.ndarray:
-    """cos z at latitude [deg], Ls [deg] and local solar time [Mars h] (negative: sun down)."""
+def cos_zenith(ls_deg, lat_deg, solar_time_h) -> np.ndarray:
+    """cos z at Ls [deg], latitude [deg] and local solar time [Mars h] (negative: sun down)."""
     phi = np.radians(np.asarray(lat_deg, float))
     d = np.radians(declination_deg(ls_deg))
     om = np.radians(15.0 * np.asarray(solar_time_h, float) - 180.0)
@@ -130,7 +131,7 @@ def _net_flux(z_deg, tau, albedo):
     return max((p0 + albedo * p1) * (1.0 - albedo), 0.0)
 
 
-def irradiance_components(cosz, ls_deg, tau, albedo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def irradiance_components(ls_deg, cosz, tau, albedo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(G_h, G_b normal, G_dh) [W m^-2] for cos z (zero where the sun is down)."""
     cosz = np.asarray(cosz, float)
     shape = np.broadcast_shapes(cosz.shape, np.shape(ls_deg), np.shape(tau), np.shape(albedo))
@@ -148,7 +149,7 @@ def irradiance_components(cosz, ls_deg, tau, albedo) -> tuple[np.ndarray, np.nda
 
 def global_horizontal(ls_deg, lat_deg, solar_time_h, tau, albedo) -> np.ndarray:
     """G_h [W m^-2] at Ls, latitude, Mars solar time, tau, albedo."""
-    return irradiance_components(cos_zenith(lat_deg, ls_deg, solar_time_h), ls_deg, tau, albedo)[0]
+    return irradiance_components(ls_deg, cos_zenith(ls_deg, lat_deg, solar_time_h), tau, albedo)[0]
 
 
 def beam_normal(ls_deg, cosz, tau) -> np.ndarray:
@@ -329,12 +330,12 @@ def _budget_chunk(lat, lon, alive, prop_j, t, days, ls, ut, cfg: PowerConfig, cl
     # unwrap longitude along each track (forward fill after death keeps it finite)
     lon_unw = np.degrees(np.unwrap(np.radians(lonf), axis=1))
     ltst = np.mod(ut[None, :] + lonf / 15.0, 24.0)
-    cosz = cos_zenith(latf, ls[None, :], ltst)
+    cosz = cos_zenith(ls[None, :], latf, ltst)
     if climate is not None:
         tau = interpolate_climate(climate.dust_opacity, climate, ls[None, :], ut[None, :], latf, lonf)
     else:
         tau = np.full((n, m), cfg.tau_fixed)
-    gh, gb, gdh = irradiance_components(cosz, ls[None, :], tau, cfg.albedo)
+    gh, gb, gdh = irradiance_components(ls[None, :], cosz, tau, cfg.albedo)
     geff = cell_irradiance(gh, gb, gdh, cfg.albedo, cfg.orientation)
     sols_since = t / SOL_S
     dust = (1.0 - cfg.dust_degradation_per_sol) ** sols_since
