@@ -11,11 +11,31 @@ import typing
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    create_model,
+    model_serializer,
+    model_validator,
+)
 
 from sim_core.params import SimulationParams
 
-__all__ = ["RunRequest", "StudyBaseParameters", "Statistics", "Problem", "FieldError", "RunStatus", "RunList", "RunResult", "STATUSES", "TERMINAL"]
+__all__ = [
+    "STATUSES",
+    "TERMINAL",
+    "FieldError",
+    "Metrics",
+    "Problem",
+    "ResultParameters",
+    "RunList",
+    "RunRequest",
+    "RunResult",
+    "RunStatus",
+    "Statistics",
+    "StudyBaseParameters",
+]
 
 STATUSES = ("queued", "running", "succeeded", "failed", "canceled")
 TERMINAL = frozenset({"succeeded", "failed", "canceled"})
@@ -36,13 +56,35 @@ def _leaf_annotation(hint: Any, md: dict) -> Any:
     return hint
 
 
-def _model_for(cls: type, name: str) -> type[BaseModel]:
+class _ResponseModel(BaseModel):
+    """Base of the generated response models: unknown keys are kept (results stored by other code
+    versions still validate) and only the keys the stored data has are returned, so a field
+    the data lacks comes back absent, not as an invented null or default."""
+
+    model_config = ConfigDict(extra="allow")
+
+    @model_serializer(mode="wrap")
+    def _only_given(self, handler):
+        out = handler(self)
+        given = self.model_fields_set | set(self.__pydantic_extra__ or {})
+        return {k: v for k, v in out.items() if k in given}
+
+
+_SCHEMA_BOUNDS = {"gt": "exclusiveMinimum", "ge": "minimum", "lt": "exclusiveMaximum", "le": "maximum"}
+
+
+def _model_for(cls: type, name: str, *, response: bool = False) -> type[BaseModel]:
+    """Pydantic model of a parameter dataclass: bounds, choices, units and docs from its field metadata.
+
+    ``response``: the variant for returning stored parameters: the same fields and documentation,
+    bounds and choices only in the JSON schema (a record stored before a bound was tightened must
+    not make its result a 500), unknown keys kept."""
     hints = typing.get_type_hints(cls)
     fields: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
         md = dict(f.metadata)
         if f.default_factory is not dataclasses.MISSING and dataclasses.is_dataclass(f.default_factory):
-            sub = _model_for(f.default_factory, f"{name}{f.name.title().replace('_', '')}")
+            sub = _model_for(f.default_factory, f"{name}{f.name.title().replace('_', '')}", response=response)
             fields[f.name] = (sub, Field(default_factory=sub, description=(f.default_factory.__doc__ or "").strip().split("\n")[0]))
             continue
         default = f.default
@@ -51,6 +93,13 @@ def _model_for(cls: type, name: str) -> type[BaseModel]:
         unit = md.get("unit") or "-"
         desc = f"{md.get('doc', '')} [{unit}]".strip()
         bounds = {k: md[k] for k in ("gt", "ge", "lt", "le") if md.get(k) is not None}
+        if response:
+            ann = _leaf_annotation(hints[f.name], {})
+            schema = {_SCHEMA_BOUNDS[k]: v for k, v in bounds.items()}
+            if md.get("choices"):
+                schema["enum"] = list(md["choices"])
+            fields[f.name] = (ann, Field(default=default, description=desc, json_schema_extra=schema or None))
+            continue
         ann = _leaf_annotation(hints[f.name], md)
         if typing.get_origin(ann) is list:  # value bounds of list items are checked by sim_core
             fields[f.name] = (ann, Field(default=default, description=desc, max_length=10_000))
@@ -58,8 +107,10 @@ def _model_for(cls: type, name: str) -> type[BaseModel]:
             fields[f.name] = (ann, Field(default=default, description=desc, max_length=4096))
         else:
             fields[f.name] = (ann, Field(default=default, description=desc, **bounds))
-    model = create_model(name, __config__=_MODEL_CONFIG, __doc__=(cls.__doc__ or "").strip(), **fields)
-    return model
+    doc = (cls.__doc__ or "").strip()
+    if response:
+        return create_model(name, __base__=_ResponseModel, __doc__=doc, **fields)
+    return create_model(name, __config__=_MODEL_CONFIG, __doc__=doc, **fields)
 
 
 #: POST /v1/runs body: the nested parameter dict of ``sim_core.params.to_dict``; omitted fields
@@ -189,13 +240,78 @@ def _statistics_model() -> type[BaseModel]:
 Statistics: type[BaseModel] = _statistics_model()
 
 
+def _camel(key: str) -> str:
+    return "".join(w[:1].upper() + w[1:] for w in key.removesuffix("[]").split("_"))
+
+
+def _summary_model(name: str, info) -> type[BaseModel]:
+    from sim_core.metrics.catalog import STAT_DOCS
+
+    fields: dict[str, Any] = {}
+    for stat in info.stats:
+        unit = "-" if stat in ("n", "quantiles_note") else info.unit
+        ann = int | None if stat == "n" else str | None if stat == "quantiles_note" else float | None
+        doc = f"number of values ({info.over})" if stat == "n" and info.over else STAT_DOCS[stat]
+        fields[stat] = (ann, Field(None, description=f"{doc} [{unit}]"))
+    return create_model(name, __base__=_ResponseModel, __doc__=info.description, **fields)
+
+
+def _metric_annotation(name: str, info) -> Any:
+    if info.kind == "summary":
+        return _summary_model(name, info) | None
+    if info.is_array:
+        return list[int | None] | None if info.integer else list[float | None] | None
+    return {"flag": bool, "text": str, "count": int}.get(info.kind, float) | None
+
+
+def _metrics_model() -> type[BaseModel]:
+    """One model per family and group of ``sim_core.metrics.catalog.METRICS``, one field per entry
+    (description: meaning and ``[unit]``); every field optional, as families are configurable."""
+    from sim_core.metrics.catalog import GROUPS, METRICS
+
+    tree: dict[str, Any] = {}
+    for path, info in METRICS.items():
+        node = tree
+        *groups, key = path.split(".")
+        for g in groups:
+            node = node.setdefault(g, {})
+        node[key] = info
+    names: set[str] = set()
+
+    def build(name: str, node: dict[str, Any], prefix: str, doc: str) -> type[BaseModel]:
+        fields: dict[str, Any] = {}
+        for key, sub in node.items():
+            sub_name, path = name + _camel(key), f"{prefix}{key}"
+            assert sub_name not in names, sub_name  # generated schema names must be unique
+            names.add(sub_name)
+            if isinstance(sub, dict):
+                model = build(sub_name, sub, path + ".", GROUPS[path])
+                ann = list[model] if key.endswith("[]") else model  # type: ignore[valid-type]
+                fields[key.removesuffix("[]")] = (ann | None, Field(None, description=GROUPS[path]))
+            else:
+                fields[key] = (_metric_annotation(sub_name, sub), Field(None, description=sub.description))
+        return create_model(name, __base__=_ResponseModel, __doc__=doc, **fields)
+
+    return build("Metrics", tree, "", "sim_core.metrics.mission_metrics: every mission metric with its unit "
+                 "(sim_core.metrics.catalog); a family is present when enabled in metrics")
+
+
+#: typed mission metrics: every metric, summary statistic and array documented with its unit
+Metrics: type[BaseModel] = _metrics_model()
+
+#: the parameters of a stored run, documented like the request (units, bounds, choices)
+ResultParameters: type[BaseModel] = _model_for(SimulationParams, "ResultParameters", response=True)
+
+
 class RunResult(BaseModel):
     id: str
     statistics: Statistics = Field(description="sim_core.metrics.swarm_statistics: Table-10 quantities with "  # type: ignore[valid-type]
                                    "avg/max/min/std/ci95 and n, units in each field's description")
-    metrics: dict[str, Any] = Field(default_factory=dict, description="mission metrics (sim_core.metrics.mission_metrics): "
-                                    "coverage, reachability, network, power, telemetry, timing_s [s]")
-    parameters: dict[str, Any]
+    metrics: Metrics = Field(default_factory=Metrics, description="mission metrics (sim_core.metrics.mission_metrics): "  # type: ignore[valid-type]
+                             "coverage, reachability, network, power, telemetry, timing_s; units in each field's "
+                             "description (sim_core.metrics.catalog)")
+    parameters: ResultParameters = Field(description="the run's canonical parameters (as POST /v1/runs takes them, "  # type: ignore[valid-type]
+                                         "defaults filled in), units in each field's description")
     provenance: dict[str, Any]
     artifacts: dict[str, str] = Field(description="product URLs: trajectories (netCDF), map, coverage and plots (PNG)")
     wall_time_s: float = Field(description="sum of chunk kernel times [s]")

@@ -152,3 +152,13 @@ def test_catalogue_does_not_import_the_service():
 
     code = "import sys, sim_core.metrics.catalog; print(any(m.split('.')[0] == 'service' for m in sys.modules))"
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "False"
+
+
+def test_every_group_is_documented():
+    from sim_core.metrics.catalog import GROUPS
+
+    groups = set()
+    for path in METRICS:
+        parts = path.split(".")
+        groups |= {".".join(parts[:i]) for i in range(1, len(parts))}
+    assert groups == set(GROUPS), groups ^ set(GROUPS)

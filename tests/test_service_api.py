@@ -7,7 +7,6 @@ import time
 
 import pytest
 import redis
-
 from conftest import make_client
 
 SMALL = {"mission": {"n_rovers": 3, "duration_sols": 0.5}, "seed": 11}
@@ -201,3 +200,125 @@ def test_long_poll_waits_for_the_end_or_the_deadline(api):
     assert time.monotonic() - t < 2  # an ended run answers at once
     p = _is_problem(api.get(f"/v1/runs/{run_id}", params={"wait_s": -1}), 422)
     assert "wait_s" in json.dumps(p)
+
+
+# ---------------------------------------------------------------- typed result (metrics, parameters)
+
+def _every_family_metrics() -> tuple[dict, dict]:
+    """(parameters, mission_metrics) of a small synthetic swarm with every family on: targets, a relay
+    in range, three sols (complete sols for the power budget), per-rover values on."""
+    import dataclasses
+
+    import numpy as np
+
+    from service.store import json_safe
+    from sim_core.metrics.config import NetworkConfig, ReachabilityConfig
+    from sim_core.metrics.mission import mission_metrics, synthetic_result
+    from sim_core.params import from_dict, to_dict
+
+    rng = np.random.default_rng(3)
+    n, m = 6, 3 * 148
+    lat = np.cumsum(rng.normal(0, 0.01, (n, m)), axis=1) + rng.uniform(-2, 2, (n, 1))
+    lon = np.cumsum(rng.normal(0.005, 0.01, (n, m)), axis=1) + rng.uniform(-2, 2, (n, 1))
+    lat[2, 150:] = np.nan  # an early end of life: NaN-derived nulls in the output
+    p = from_dict({"mission": {"n_rovers": n}})
+    p = dataclasses.replace(p, metrics=dataclasses.replace(
+        p.metrics, reachability=ReachabilityConfig(targets=((0.0, 0.0, 50.0), (1.0, 1.5, 20.0))),
+        network=NetworkConfig(comm_range_km=100.0, relays=((0.0, 0.0),))))
+    out = json.loads(json.dumps(json_safe(mission_metrics(synthetic_result(np.arange(m) * 600.0, lat, lon, p)))))
+    assert out["telemetry"]["relay_link"] and out["reachability"]["targets"] and out["power"]["by_sol"]["n"]
+    return to_dict(p), out
+
+
+def _succeed(api_settings, run_id: str, metrics: dict) -> None:
+    """Finish a queued run in the real store as the aggregation task does (no worker consumes this queue)."""
+    from service.store import RunStore
+
+    st = RunStore(api_settings["redis_url"], prefix=api_settings["key_prefix"])
+    stats = {"distance_km": {"avg": 1.0, "max": 2.0, "min": 0.5, "std": 0.1, "ci95_low": 0.9, "ci95_high": 1.1, "n": 3}}
+    assert st.transition(run_id, "running")
+    assert st.transition(run_id, "succeeded", result={"statistics": stats, "metrics": metrics,
+                                                      "provenance": {"seed": 11}, "wall_time_s": 0.5})
+
+
+def test_result_metrics_and_parameters_validate_and_round_trip(api, api_settings):
+    from service.models import Metrics, ResultParameters
+
+    params, metrics = _every_family_metrics()
+    assert Metrics.model_validate(metrics).model_dump(mode="json") == metrics  # every key typed, none invented
+    assert ResultParameters.model_validate(params).model_dump(mode="json") == params
+
+    run_id = api.post("/v1/runs", json={"mission": {"n_rovers": 3, "duration_sols": 0.5}, "seed": 9911}).json()["id"]
+    _succeed(api_settings, run_id, metrics)
+    r = api.get(f"/v1/runs/{run_id}/result")
+    assert r.status_code == 200, r.text  # response validation of a real, every-family output
+    body = r.json()
+    assert body["metrics"] == metrics
+    assert body["parameters"]["mission"]["n_rovers"] == 3 and body["parameters"]["seed"] == 9911
+    assert body["parameters"]["metrics"]["power"]["panel_area_m2"] == 2.0  # canonical: defaults filled in
+
+
+def test_result_of_an_older_or_reduced_record_still_validates(api, api_settings):
+    from service.store import RunStore
+
+    run_id = api.post("/v1/runs", json={"mission": {"n_rovers": 3, "duration_sols": 0.5}, "seed": 9912}).json()["id"]
+    st = RunStore(api_settings["redis_url"], prefix=api_settings["key_prefix"])
+    rec = st.get(run_id)
+    # a record written by another code version: a parameter section and metric keys this one lacks,
+    # a family missing; a fraction out of its documented bounds would also be returned as stored
+    params = {**rec["params"], "retired_section": {"knob": 1}}
+    params["rover"] = {k: v for k, v in params["rover"].items() if k != "rolling_friction"}
+    old = st.create(owner=rec["owner"], params=params, chunks=rec["chunks"], dedup_key="", rover_sols_total=1.0)
+    metrics = {"enabled": True, "n_rovers": 3, "power": {"margin_w": {"n": 2, "avg": 1.5, "median": 1.4},
+                                                          "future_metric_wh": [1, None]},
+               "timing_s": {"power": 0.1}}
+    _succeed(api_settings, old, metrics)
+    r = api.get(f"/v1/runs/{old}/result")
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["metrics"] == metrics  # unknown keys kept, absent families absent (not null)
+    assert body["parameters"]["retired_section"] == {"knob": 1}
+    assert "rolling_friction" not in body["parameters"]["rover"]  # not invented from today's defaults
+    disabled = api.post("/v1/runs", json={"mission": {"n_rovers": 3, "duration_sols": 0.5}, "seed": 9913,
+                                          "metrics": {"enabled": False}}).json()["id"]
+    _succeed(api_settings, disabled, {})
+    assert api.get(f"/v1/runs/{disabled}/result").json()["metrics"] == {}
+
+
+def test_openapi_documents_every_metric_and_parameter_with_its_unit(api):
+    from sim_core.metrics import METRICS
+
+    spec = api.app.openapi()
+    schemas = spec["components"]["schemas"]
+
+    def resolve(s):
+        s = next((x for x in s.get("anyOf", [s]) if x.get("type") != "null"), s)
+        return schemas[s["$ref"].rsplit("/", 1)[1]] if "$ref" in s else s
+
+    def field(root: str, path: str) -> dict:
+        node = schemas[root]
+        for part in path.split("."):
+            node = resolve(node)
+            if node.get("type") == "array":
+                node = resolve(node["items"])
+            node = node["properties"][part.removesuffix("[]")]
+        return node
+
+    result = schemas["RunResult"]["properties"]
+    assert resolve(result["metrics"]) is schemas["Metrics"]
+    assert field("Metrics", "power.margin_w")["description"].endswith("[W]")
+    assert field("Metrics", "power.margin_w.ci95_low")["description"].endswith("[W]")
+    assert field("Metrics", "power.margin_w.n")["description"].endswith("[-]")
+    assert field("Metrics", "coverage.global_fraction")["description"].endswith("[-]")
+    assert field("Metrics", "coverage.region.fraction")["description"].endswith("[-]")
+    assert field("Metrics", "reachability.targets.first_arrival_sols.median")["description"].endswith("[sol]")
+    assert field("Metrics", "telemetry.per_rover_summary.generated_bits.avg")["description"].endswith("[bit]")
+    by_sol = field("Metrics", "power.by_sol.mean_margin_wh")
+    assert by_sol["description"].endswith("[Wh]") and resolve(by_sol)["items"]["anyOf"][0]["type"] == "number"
+    for path, info in METRICS.items():  # every catalogue entry is a documented field
+        assert field("Metrics", path)["description"].endswith(f"[{info.unit}]"), path
+    # parameters: the request's fields, units and bounds, as a response schema
+    assert resolve(result["parameters"])["title"] == "ResultParameters"
+    mass = field("ResultParameters", "rover.mass_kg")
+    assert mass["description"].endswith("[kg]") and mass["exclusiveMinimum"] == 0
+    assert field("ResultParameters", "metrics.power.orientation")["enum"] == ["sphere", "tumbling_flat", "horizontal"]

@@ -34,6 +34,7 @@ from .stats import DEFINITIONS, SWARM_SCALARS
 
 __all__ = [
     "FAMILIES",
+    "GROUPS",
     "METRICS",
     "STATISTICS",
     "STAT_DOCS",
@@ -296,6 +297,29 @@ _TABLE: tuple[tuple, ...] = (
 
 #: arrays whose elements are integers
 _INT = frozenset({"power.per_rover.complete_sols", "power.by_sol.sol", "power.by_sol.n"})
+
+
+#: meaning of each family and group of the output (the dicts and lists that hold the entries)
+GROUPS: Mapping[str, str] = MappingProxyType({
+    "coverage": "footprint coverage of the swarm on an equal-area HEALPix grid (sim_core.metrics.coverage)",
+    "coverage.region": "the configured region (metrics.coverage.region) and its coverage",
+    "coverage.per_rover": "area covered per rover: summaries over the rovers and the values",
+    "coverage.vs_time": "coverage versus time",
+    "reachability": "reachability of the target sites (sim_core.metrics.reachability); present when targets are given",
+    "reachability.targets[]": "one target site of metrics.reachability.targets, in order",
+    "reachability.targets[].cdf": "first-arrival CDF P(T <= t) over all rovers with Wilson 95 % intervals",
+    "network": "swarm communication network as a disk graph over time (sim_core.metrics.network)",
+    "network.summary": "per-snapshot network quantities summarised over the snapshots",
+    "network.series": "network quantities per snapshot",
+    "power": "solar power budget after Appelbaum & Flood (sim_core.metrics.power)",
+    "power.per_rover": "power budget per rover",
+    "power.by_sol": "margin per local sol index over the rovers with that sol complete",
+    "telemetry": "data generation, storage and downlink (sim_core.metrics.telemetry)",
+    "telemetry.per_rover_summary": "telemetry budget per rover, summarised over the rovers",
+    "telemetry.per_rover": "telemetry budget per rover",
+    "telemetry.relay_link": "distance to the nearest relay of metrics.network.relays (null without relays)",
+    "timing_s": "time spent per metric family",
+})
 
 
 def _entry(row: tuple) -> MetricInfo:
