@@ -1,7 +1,10 @@
 """Request and response models.
 
 The request model is *generated* from the sim_core parameter dataclasses and their field
-metadata (bounds, unit, doc): there is one parameter schema, in ``sim_core.params``.
+metadata (bounds, unit, doc): there is one parameter schema, in ``sim_core.params``. The result's
+``parameters`` reuse it (a response variant); its ``metrics`` are generated from the metric
+catalogue ``sim_core.metrics.catalog`` and its ``statistics`` from ``sim_core.metrics.stats``, so
+the OpenAPI spec documents every parameter, metric and statistic with its unit.
 """
 
 from __future__ import annotations
