@@ -225,22 +225,8 @@ def _quantity_model(name: str, definition: str) -> type[BaseModel]:
         n=(int | None, Field(None, description="rovers [-]")))
 
 
-def _statistics_model() -> type[BaseModel]:
-    from sim_core.metrics.stats import DEFINITIONS, SWARM_SCALARS
-
-    fields: dict[str, Any] = {q: ((float | None) if q in SWARM_SCALARS else (_quantity_model(q, d) | None),
-                                  Field(None, description=d)) for q, d in DEFINITIONS.items()}
-    fields.update(
-        total_distance_km=(float | None, Field(None, description="distance summed over the rovers [km]")),
-        fraction_of_rovers_that_moved=(float | None, Field(None, ge=0, le=1, description="rovers with non-zero moving time [-]")),
-        rover_steps=(int | None, Field(None, description="integration steps summed over the rovers [-]")),
-        definitions=(dict[str, str], Field(default_factory=dict, description="quantity -> definition with its unit")))
-    return create_model("Statistics", __config__=ConfigDict(extra="allow"),
-                        __doc__="sim_core.metrics.swarm_statistics: Table-10 quantities, each with its unit", **fields)
-
-
-#: typed result statistics: every quantity and bound documented with its unit in the OpenAPI spec
-Statistics: type[BaseModel] = _statistics_model()
+#: schema-only bounds of a fraction (documented, not enforced on stored results)
+_FRACTION = {"minimum": 0, "maximum": 1}
 
 
 def _camel(key: str) -> str:
@@ -265,6 +251,26 @@ def _metric_annotation(name: str, info) -> Any:
     if info.is_array:
         return list[int | None] | None if info.integer else list[float | None] | None
     return {"flag": bool, "text": str, "count": int}.get(info.kind, float) | None
+
+
+def _statistics_model() -> type[BaseModel]:
+    from sim_core.metrics.catalog import STATISTICS
+    from sim_core.metrics.stats import DEFINITIONS, SWARM_SCALARS
+
+    fields: dict[str, Any] = {q: ((float | None) if q in SWARM_SCALARS else (_quantity_model(q, d) | None),
+                                  Field(None, description=d)) for q, d in DEFINITIONS.items()}
+    for path, info in STATISTICS.items():  # the swarm totals beside the Table-10 quantities
+        q = path.removeprefix("statistics.")
+        if q not in fields:
+            fields[q] = (_metric_annotation(q, info), Field(None, description=info.description,
+                                                             json_schema_extra=_FRACTION if info.kind == "fraction" else None))
+    fields["definitions"] = (dict[str, str], Field(default_factory=dict, description="quantity -> definition with its unit"))
+    return create_model("Statistics", __config__=ConfigDict(extra="allow"),
+                        __doc__="sim_core.metrics.swarm_statistics: Table-10 quantities, each with its unit", **fields)
+
+
+#: typed result statistics: every quantity and bound documented with its unit in the OpenAPI spec
+Statistics: type[BaseModel] = _statistics_model()
 
 
 def _metrics_model() -> type[BaseModel]:
@@ -292,7 +298,9 @@ def _metrics_model() -> type[BaseModel]:
                 ann = list[model] if key.endswith("[]") else model  # type: ignore[valid-type]
                 fields[key.removesuffix("[]")] = (ann | None, Field(None, description=GROUPS[path]))
             else:
-                fields[key] = (_metric_annotation(sub_name, sub), Field(None, description=sub.description))
+                fields[key] = (_metric_annotation(sub_name, sub),
+                               Field(None, description=sub.description,
+                                     json_schema_extra=_FRACTION if sub.kind == "fraction" else None))
         return create_model(name, __base__=_ResponseModel, __doc__=doc, **fields)
 
     return build("Metrics", tree, "", "sim_core.metrics.mission_metrics: every mission metric with its unit "

@@ -162,3 +162,19 @@ def test_every_group_is_documented():
         parts = path.split(".")
         groups |= {".".join(parts[:i]) for i in range(1, len(parts))}
     assert groups == set(GROUPS), groups ^ set(GROUPS)
+
+
+def test_statistics_catalogue_matches_swarm_statistics():
+    from sim_core.metrics import swarm_statistics
+
+    rng = np.random.default_rng(1)
+    lat = np.cumsum(rng.normal(0, 0.01, (4, 50)), axis=1)
+    stats = swarm_statistics(synthetic_result(np.arange(50) * 600.0, lat, lat.copy()))
+    produced = {f"statistics.{k}" for k in stats if k != "definitions"}
+    assert produced == set(STATISTICS), produced ^ set(STATISTICS)
+    for path, info in STATISTICS.items():
+        v = stats[path.removeprefix("statistics.")]
+        if info.kind == "summary":
+            assert set(v) == set(info.stats), path
+        else:
+            assert isinstance(v, int) if info.integer else isinstance(v, float), path
