@@ -178,3 +178,11 @@ def test_statistics_catalogue_matches_swarm_statistics():
             assert set(v) == set(info.stats), path
         else:
             assert isinstance(v, int) if info.integer else isinstance(v, float), path
+
+
+def test_module_examples():
+    import doctest
+
+    from sim_core.metrics import catalog
+
+    assert doctest.testmod(catalog).failed == 0

@@ -58,7 +58,7 @@ FAMILIES = ("run", "coverage", "reachability", "network", "power", "telemetry", 
 SUMMARY_STATS = ("n", "avg", "std", "min", "max", "ci95_low", "ci95_high")
 
 #: meaning of each entry a summary block may hold
-STAT_DOCS = {
+STAT_DOCS: Mapping[str, str] = MappingProxyType({
     "n": "number of values summarised",
     "avg": "mean",
     "std": "sample standard deviation (ddof = 1; 0 for one value)",
@@ -73,7 +73,7 @@ STAT_DOCS = {
     "p90": "90th percentile",
     "p95": "95th percentile",
     "quantiles_note": "how the quantiles were computed",
-}
+})
 
 _DIMENSIONLESS_STATS = ("n", "quantiles_note")  # entries that do not carry the block's unit
 
