@@ -3,33 +3,22 @@ family on), its units agree with the unit suffixes of the key names, and paths r
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import numpy as np
 import pytest
+from test_metrics_mission import _swarm as every_family_swarm
 
 from sim_core.metrics import METRICS, STATISTICS, iter_metrics, metric_info, metric_unit
 from sim_core.metrics.catalog import FAMILIES, STAT_DOCS, SUMMARY_STATS
-from sim_core.metrics.config import NetworkConfig, ReachabilityConfig
 from sim_core.metrics.mission import mission_metrics, synthetic_result
-from sim_core.params import from_dict
 
 
 @pytest.fixture(scope="module")
 def every_family() -> dict:
     """mission_metrics of a small synthetic swarm with every family on: two targets, a relay in
     range (so telemetry.relay_link is filled), three sols (complete sols for power.by_sol)."""
-    rng = np.random.default_rng(7)
-    n, m = 8, 3 * 148
-    lat = np.cumsum(rng.normal(0, 0.01, (n, m)), axis=1) + rng.uniform(-2, 2, (n, 1))
-    lon = np.cumsum(rng.normal(0.005, 0.01, (n, m)), axis=1) + rng.uniform(-2, 2, (n, 1))
-    lat[3, 200:] = np.nan
-    p = from_dict({"mission": {"n_rovers": n}})
-    metrics = dataclasses.replace(
-        p.metrics, reachability=ReachabilityConfig(targets=((0.0, 0.0, 50.0), (1.0, 1.5, 20.0))),
-        network=NetworkConfig(comm_range_km=100.0, relays=((0.0, 0.0),)))
-    out = mission_metrics(synthetic_result(np.arange(m) * 600.0, lat, lon, dataclasses.replace(p, metrics=metrics)))
+    out = mission_metrics(every_family_swarm())  # the mission tests' synthetic swarm, every family on
     assert {"coverage", "reachability", "network", "power", "telemetry"} <= set(out)
     assert out["telemetry"]["relay_link"] is not None and out["power"]["by_sol"]["n"]
     return json.loads(json.dumps(out))
