@@ -22,7 +22,8 @@ from .metrics.stats import per_rover_table
 from .montecarlo import SwarmResult, merge_results, simulate_chunk
 from .params import ParameterError, SimulationParams, validate
 
-__all__ = ["PrecisionReport", "simulate_to_precision", "halfwidth_rel", "with_n_rovers"]
+__all__ = ["PrecisionReport", "simulate_to_precision", "halfwidth_rel", "with_n_rovers", "check_precision",
+           "precision_step", "precision_report", "pad_tracks"]
 
 #: two-sided 95 % normal quantile, as in sim_core.metrics.stats
 Z95 = 1.96
@@ -77,7 +78,41 @@ def _next_count(n: int, rel: float, target: float, cap: int, first: int) -> int:
     return int(min(cap, max(n + first, min(4 * n, math.ceil(want)))))
 
 
-def _pad_tracks(res: SwarmResult, n_out: int) -> SwarmResult:
+def check_precision(params: SimulationParams) -> None:
+    """ParameterError unless ``mission.precision.max_rovers`` admits the first batch (target on)."""
+    pr = params.mission.precision
+    first, cap = params.mission.n_rovers, pr.max_rovers
+    if pr.ci_halfwidth_rel is not None and first > cap:
+        raise ParameterError("mission.precision.max_rovers",
+                             f"must be >= mission.n_rovers (the first batch), got {cap} < {first}")
+
+
+def precision_step(x: np.ndarray, pr, first: int) -> tuple[float, float, float, int | None]:
+    """One round of the batching rule: ``x`` is the response of rovers ``0 .. n-1`` (in rover
+    order), ``pr`` the :class:`sim_core.params.Precision`, ``first`` the first batch
+    (``mission.n_rovers``). Returns (mean, 95 % half-width, relative half-width, rover count after
+    the next batch, or None when the run stops here: target met, at ``max_rovers``, or target off).
+
+    The one copy of the rule: :func:`simulate_to_precision` and the chunked service use it."""
+    n = int(x.size)
+    mean, half, rel = halfwidth_rel(x)
+    target = pr.ci_halfwidth_rel
+    cap = pr.max_rovers if target is not None else first
+    if target is None or rel <= target or n >= cap:
+        return mean, half, rel, None
+    return mean, half, rel, _next_count(n, rel, target, cap, first)
+
+
+def precision_report(pr, mean: float, half: float, rel: float, batches) -> PrecisionReport:
+    """The :class:`PrecisionReport` of a run that stopped after ``batches`` (rovers after each)."""
+    target = pr.ci_halfwidth_rel
+    return PrecisionReport(response=pr.response, target_rel=float(target) if target is not None else math.nan,
+                           achieved_rel=float(rel), mean=mean, halfwidth=float(half), n_rovers=int(batches[-1]),
+                           batches=tuple(int(b) for b in batches), reached=target is None or rel <= target)
+
+
+def pad_tracks(res: SwarmResult, n_out: int) -> SwarmResult:
+    """``res`` with its tracks NaN-padded to ``n_out`` samples (what a longer run's axis holds there)."""
     k = res.track_lat_deg.shape[1]
     if k == n_out:
         return res
@@ -95,13 +130,9 @@ def simulate_to_precision(params: SimulationParams, *, environment=None,
     ``simulate(with_n_rovers(params, report.n_rovers))``.
     """
     validate(params)
+    check_precision(params)
     pr = params.mission.precision
     first = params.mission.n_rovers
-    target = pr.ci_halfwidth_rel
-    cap = pr.max_rovers if target is not None else first
-    if target is not None and first > cap:
-        raise ParameterError("mission.precision.max_rovers",
-                             f"must be >= mission.n_rovers (the first batch), got {cap} < {first}")
     env = environment if environment is not None else build_environment(params.environment, params.rover.radius_m)
     parts: list[SwarmResult] = []
     n, batches = 0, []
@@ -112,15 +143,11 @@ def simulate_to_precision(params: SimulationParams, *, environment=None,
         n = want
         batches.append(n)
         x = np.concatenate([per_rover_table(r)[pr.response] for r in parts])
-        mean, half, rel = halfwidth_rel(x)
-        if target is None or rel <= target or n >= cap:
+        mean, half, rel, want = precision_step(x, pr, first)
+        if want is None:
             break
-        want = _next_count(n, rel, target, cap, first)
     final = with_n_rovers(params, n)
     n_out = parts[-1].time_s.size  # the final run's time axis is the longest (horizon grows with n)
-    merged = merge_results([dataclasses.replace(_pad_tracks(r, n_out), params=final, time_s=parts[-1].time_s)
+    merged = merge_results([dataclasses.replace(pad_tracks(r, n_out), params=final, time_s=parts[-1].time_s)
                             for r in parts])
-    report = PrecisionReport(response=pr.response, target_rel=float(target) if target is not None else math.nan,
-                             achieved_rel=float(rel), mean=mean, halfwidth=float(half), n_rovers=n,
-                             batches=tuple(batches), reached=target is None or rel <= target)
-    return merged, report
+    return merged, precision_report(pr, mean, half, rel, batches)
