@@ -28,7 +28,7 @@ from sim_core.params import Environment, SimulationParams, from_dict, to_dict
 
 __all__ = ["canonical", "data_version", "dedup_key", "plan_chunks", "expected_rover_sols", "chunk_payload",
            "write_tracks", "read_tracks", "chunk_metrics_partial", "merge_partials", "result_from_chunk",
-           "partial_statistics", "chunk_summary", "PARTIAL_QUANTITIES"]
+           "partial_statistics", "chunk_summary", "PARTIAL_QUANTITIES", "precision_response", "round_params"]
 
 _SCALARS = ("rover_steps", "wall_time_s", "completed", "provenance", "params")
 
@@ -189,6 +189,31 @@ def chunk_summary(res) -> dict[str, list[float]]:
         m = float(x.mean()) if x.size else 0.0
         out[q] = [int(x.size), m, float(((x - m) ** 2).sum())]
     return out
+
+
+def precision_response(payloads: list[dict[str, Any]], response: str) -> np.ndarray:
+    """Per-rover ``response`` (``sim_core.metrics.stats.per_rover_table``, the quantity
+    ``sim_core.precision`` uses) of the rovers of ``payloads`` (chunk payloads in rover order),
+    from the per-rover arrays they carry with their dtypes: the array the in-process batches give."""
+    from types import SimpleNamespace
+
+    from sim_core.metrics.stats import per_rover_table
+
+    parts = []
+    for pl in payloads:
+        arrays = {k: np.asarray(v, dtype=np.dtype(dt)) for k, (dt, v) in pl["arrays"].items()}
+        parts.append(per_rover_table(SimpleNamespace(**arrays))[response])
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def round_params(params: SimulationParams, batches: list[int] | None, stop: int) -> SimulationParams:
+    """Parameters a chunk ending at rover ``stop`` runs with: a precision run's rovers of one round
+    are those of a fixed run of that round's rover count (its time axis; ``sim_core.precision``)."""
+    if not batches:
+        return params
+    from sim_core.precision import with_n_rovers
+
+    return with_n_rovers(params, min((b for b in batches if b >= stop), default=params.mission.n_rovers))
 
 
 def partial_statistics(summaries: list[dict[str, list[float]]]) -> dict[str, dict[str, Any]]:

@@ -11,7 +11,7 @@ import typing
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model
 
 from sim_core.params import SimulationParams
 
@@ -79,15 +79,6 @@ StudyBaseParameters: type[BaseModel] = _RunRequestBase
 
 class RunRequest(_RunRequestBase):  # type: ignore[valid-type, misc]
     """POST /v1/runs body (see ``sim_core.params``); omitted fields take the paper's defaults."""
-
-    @model_validator(mode="after")
-    def _no_precision_on_runs(self):
-        # the chunked run path has a fixed rover count: refuse rather than silently ignore the target
-        if self.mission.precision.ci_halfwidth_rel is not None:
-            raise ValueError("mission.precision.ci_halfwidth_rel: answers at a chosen precision are computed for "
-                             "study cases (POST /v1/studies, execution batched) and by sim_core.precision; "
-                             "POST /v1/runs runs a fixed mission.n_rovers")
-        return self
 
 
 class FieldError(BaseModel):

@@ -19,6 +19,12 @@ Keys (``P`` = ``settings.key_prefix``)::
     P:run:{id}:lease:{i}    chunk lease (SET NX EX lease_ttl_s), renewed by the running chunk between batches
     P:run:{id}:interest     set of other owners whose submissions deduplicated onto this run
     P:run:{id}:pinned       retention pin (no expiry, never purged by the disk budget)
+    P:run:{id}:extend       precision-round lock (SET NX EX): one caller decides whether the run grows
+
+A run with ``mission.precision.ci_halfwidth_rel`` set grows by rounds: ``precision_batches`` (JSON, the
+planned rover count after each batch), ``precision_last`` (JSON, the interval after the last finished
+round), ``precision_report`` (JSON, the PrecisionReport once the run stops growing) and ``extensions``
+(rounds appended) in the run hash; ``chunks`` and ``params.mission.n_rovers`` grow with each round.
 
 Every run key expires after ``run_ttl_s``. Status changes go through one Lua script so a
 terminal status (succeeded, failed, canceled) is never overwritten.
@@ -70,6 +76,23 @@ return 0
 """
 
 
+# append the chunks of a precision round: only if the chunk list still has ARGV[1] entries (of racing
+# callers exactly one wins) and the run is live and not being canceled; the new chunks count as dispatched
+_EXTEND = """
+local cur = redis.call('HGET', KEYS[1], 'chunks')
+if not cur or #cjson.decode(cur) ~= tonumber(ARGV[1]) then return 0 end
+local s = redis.call('HGET', KEYS[1], 'status')
+if s == 'succeeded' or s == 'failed' or s == 'canceled' then return 0 end
+if redis.call('EXISTS', KEYS[3]) == 1 or redis.call('HEXISTS', KEYS[1], 'precision_report') == 1 then return 0 end
+redis.call('HSET', KEYS[1], 'chunks', ARGV[2], 'params', ARGV[3], 'precision_batches', ARGV[4],
+           'rover_sols_total', ARGV[5], 'precision_last', ARGV[6], 'updated_at', ARGV[7])
+redis.call('HINCRBY', KEYS[1], 'extensions', 1)
+for i = 9, #ARGV do redis.call('HSET', KEYS[2], ARGV[i], ARGV[7]) end
+redis.call('EXPIRE', KEYS[2], tonumber(ARGV[8]))
+return 1
+"""
+
+
 def json_safe(obj: Any) -> Any:
     """NaN/inf -> None, recursively (JSON has no NaN; ci95 of a single rover is NaN)."""
     if isinstance(obj, float):
@@ -90,6 +113,7 @@ class RunStore:
         self._transition = self.r.register_script(_TRANSITION)
         self._lease_renew = self.r.register_script(_LEASE_RENEW)
         self._lease_release = self.r.register_script(_LEASE_RELEASE)
+        self._extend = self.r.register_script(_EXTEND)
 
     # ------------------------------------------------------------------ keys
     def k(self, *parts: str) -> str:
@@ -128,7 +152,8 @@ class RunStore:
         if not raw:
             return None
         rec: dict[str, Any] = dict(raw)
-        for f in ("params", "chunks", "error", "result", "labels"):
+        for f in ("params", "chunks", "error", "result", "labels", "precision_batches", "precision_last",
+                  "precision_report"):
             if f in rec:
                 rec[f] = json.loads(rec[f])
         for f in ("created_at", "updated_at", "started_at", "finished_at", "rover_sols_total", "rover_steps_total"):
@@ -402,6 +427,30 @@ class RunStore:
 
     def touch(self, run_id: str) -> None:
         self.r.hset(self.run_key(run_id), "updated_at", repr(time.time()))
+
+    # ------------------------------------------------------------------ precision (adaptive rover count)
+    def init_precision(self, run_id: str, first_batch: int) -> None:
+        """Mark a new run as adaptive: its first batch is its planned chunks (before any dispatch)."""
+        self.r.hset(self.run_key(run_id), "precision_batches", json.dumps([int(first_batch)]))
+
+    def extend_run(self, run_id: str, n_chunks: int, chunks: list, params: dict, batches: list[int],
+                   rover_sols_total: float, last: dict) -> bool:
+        """Append a precision round: ``chunks`` is the whole new chunk list (the ``n_chunks`` old ones
+        first), ``params`` the parameters with the new ``mission.n_rovers``. Compare-and-set on the
+        number of chunks: of callers deciding the same round exactly one appends (True); none does
+        once the run ended, is being canceled or has its precision report."""
+        now = repr(time.time())
+        args = [int(n_chunks), json.dumps([list(c) for c in chunks]), json.dumps(params, sort_keys=True),
+                json.dumps([int(b) for b in batches]), repr(float(rover_sols_total)),
+                json.dumps(json_safe(last), sort_keys=True), now, int(self.ttl),
+                *(str(i) for i in range(n_chunks, len(chunks)))]
+        return bool(self._extend(keys=[self.run_key(run_id), self.run_key(run_id, "dispatch"),
+                                       self.run_key(run_id, "cancel")], args=args))
+
+    def record_precision(self, run_id: str, report: dict) -> None:
+        """The run stops growing: its PrecisionReport (``PrecisionReport.to_dict``)."""
+        self.r.hset(self.run_key(run_id), mapping={"precision_report": json.dumps(json_safe(report), sort_keys=True),
+                                                   "updated_at": repr(time.time())})
 
     # ------------------------------------------------------------------ finishing (two parts)
     def try_lock(self, run_id: str, name: str, ttl_s: int) -> bool:

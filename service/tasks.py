@@ -8,10 +8,21 @@ check make each run once); ``aggregate`` renders the maps itself if that half is
 nor running (a lost message), and the API's watchdog re-triggers ``aggregate`` if all chunks
 are done but the run never finished (a lost message, a killed worker).
 Tasks take only the run id and a chunk index: parameters come from the run record.
+
+Answers at a chosen precision (``mission.precision.ci_halfwidth_rel``): when every chunk of a run
+is done, :func:`_precision_gate` (before any aggregation) reads the per-rover response of the
+finished chunks and applies ``sim_core.precision.precision_step``; if the interval is still too
+wide and ``max_rovers`` not reached, it appends the chunks of the next batch (rovers ``[n, n_next)``,
+the original chunk size) to the run record and dispatches them, else it records the
+PrecisionReport and the aggregation goes on as for a fixed run. One caller per round decides (the
+``extend`` lock) and the append is a compare-and-set on the chunk list, so duplicate deliveries
+never add a round twice. Rover streams do not depend on batching: the result is the fixed run of
+the final rover count.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 import uuid
@@ -88,16 +99,15 @@ def _run_chunk(self, run_id: str, index: int) -> str:
         return "unknown run"
     if rec["status"] in TERMINAL:
         return rec["status"]
-    n_chunks = len(rec["chunks"])
     if index in st.done_indices(run_id):
-        _maybe_aggregate(run_id, n_chunks)  # redelivered after the result was stored
+        _maybe_aggregate(run_id)  # redelivered after the result was stored
         return "done already"
     token = uuid.uuid4().hex
     ttl = settings.lease_ttl_s
     if not st.acquire_lease(run_id, index, token, ttl):
         return "leased elsewhere"  # another copy runs it (a redelivery beside a re-dispatch)
     try:
-        return _leased_chunk(self, st, settings, rec, run_id, index, n_chunks, token)
+        return _leased_chunk(self, st, settings, rec, run_id, index, token)
     finally:
         try:
             st.release_lease(run_id, index, token)
@@ -105,7 +115,7 @@ def _run_chunk(self, run_id: str, index: int) -> str:
             pass  # it lapses by itself
 
 
-def _leased_chunk(self, st, settings, rec, run_id, index, n_chunks, token) -> str:
+def _leased_chunk(self, st, settings, rec, run_id, index, token) -> str:
     from sim_core.montecarlo import simulate_chunk
     from sim_core.params import from_dict
 
@@ -123,7 +133,8 @@ def _leased_chunk(self, st, settings, rec, run_id, index, n_chunks, token) -> st
         return "canceled"
     st.transition(run_id, "running")
     start, stop = rec["chunks"][index]
-    params = from_dict(rec["params"])
+    # a precision run's chunk runs with its round's rover count (that round's time axis)
+    params = sa.round_params(from_dict(rec["params"]), rec.get("precision_batches"), stop)
     dt = params.numerics.dt_s
     ttl = settings.lease_ttl_s
     # the kernel returns to Python between batches: the soft limit is checked there, with a margin
@@ -195,13 +206,87 @@ def _leased_chunk(self, st, settings, rec, run_id, index, n_chunks, token) -> st
         log.exception("chunk %s/%d failed", run_id, index)
         st.transition(run_id, "failed", error=problem("Simulation failed", f"chunk {index}: {type(exc).__name__}: {exc}"))
         return "failed"
-    _maybe_aggregate(run_id, n_chunks)
+    _maybe_aggregate(run_id)
     return "ok"
 
 
-def _maybe_aggregate(run_id: str, n_chunks: int) -> None:
+def _precision_decided(rec: dict) -> bool:
+    rep = rec.get("precision_report")
+    return bool(rep) and bool(rec["chunks"]) and rep.get("n_rovers") == rec["chunks"][-1][1]
+
+
+def _precision_gate(st: RunStore, run_id: str, rec: dict) -> bool:
+    """True when the run may be aggregated: no precision target, or its last round met the target
+    (or ``max_rovers``), the PrecisionReport recorded. Otherwise False: the next batch was appended
+    and dispatched here, another caller is deciding this round, or not every chunk is done.
+
+    Under the ``extend`` lock, with the record re-read; the append itself is a compare-and-set on
+    the chunk count (:meth:`RunStore.extend_run`), so a lapsed lock cannot add a round twice. A
+    decider that dies leaves the round undecided: the reaper's (or the API watchdog's) aggregate
+    re-trigger, which comes once every chunk is done, runs this gate again."""
+    pr = (rec["params"].get("mission") or {}).get("precision") or {}
+    if pr.get("ci_halfwidth_rel") is None:
+        return True
+    if _precision_decided(rec):
+        return True
+    settings = get_settings()
+    if not st.try_lock(run_id, "extend", max(10, int(2 * settings.lease_ttl_s))):
+        return False
+    try:
+        rec = st.get(run_id)
+        if rec is None or rec["status"] in TERMINAL or st.cancel_requested(run_id):
+            return False
+        if _precision_decided(rec):
+            return True
+        return _precision_round(st, run_id, rec)
+    finally:
+        st.unlock(run_id, "extend")
+
+
+def _precision_round(st: RunStore, run_id: str, rec: dict) -> bool:
+    """Decide one round (the ``extend`` lock held): record the report (True) or extend (False)."""
+    from sim_core.params import from_dict
+    from sim_core.precision import precision_report, precision_step, with_n_rovers
+
+    from . import _sim_adapter as sa
+
+    chunks = rec["chunks"]
+    payloads = st.chunk_results(run_id)
+    if any(i not in payloads for i in range(len(chunks))):
+        return False  # not every chunk is done (a stale caller)
+    params = from_dict(rec["params"])
+    pr = params.mission.precision
+    n = chunks[-1][1]
+    batches = rec.get("precision_batches") or [n]
+    x = sa.precision_response([payloads[i] for i in range(len(chunks))], pr.response)  # rover order
+    mean, half, rel, want = precision_step(x, pr, batches[0])
+    if want is None:
+        st.record_precision(run_id, precision_report(pr, mean, half, rel, batches).to_dict())
+        return True
+    size = chunks[0][1] - chunks[0][0]  # the original plan's chunk size
+    new = [[a, min(want, a + size)] for a in range(n, want, size)]
+    grown = {**rec["params"], "mission": {**rec["params"]["mission"], "n_rovers": int(want)}}
+    last = {"n_rovers": n, "mean": mean, "halfwidth": half, "achieved_rel": rel}
+    if st.extend_run(run_id, len(chunks), [*chunks, *new], grown, [*batches, int(want)],
+                     sa.expected_rover_sols(with_n_rovers(params, want)), last):
+        q = get_settings().queue
+        for i in range(len(chunks), len(chunks) + len(new)):
+            run_chunk.apply_async((run_id, i), queue=q)
+        log.info("run %s: precision %.4g > %.4g after %d rovers: %d more", run_id, rel, pr.ci_halfwidth_rel, n,
+                 want - n)
+    return False
+
+
+def _maybe_aggregate(run_id: str) -> None:
+    """Every chunk of the run done (the chunk list read afresh: a precision round may have grown
+    it): the precision gate, then the two halves of the aggregation."""
     st = store()
-    if st.chunks_done(run_id) >= n_chunks:
+    rec = st.get(run_id)
+    if rec is None or rec["status"] in TERMINAL:
+        return
+    if st.chunks_done(run_id) >= len(rec["chunks"]):
+        if not _precision_gate(st, run_id, rec):
+            return  # more rovers: the new chunks finish the run
         st.reset_aggregate_request(run_id)
         # two halves that run in parallel where two workers are free: the maps need only the tracks
         # and coverage partials; metrics, statistics, netCDF and plots go with the result
@@ -218,6 +303,7 @@ def _merged_run(run_id: str, rec: dict, payloads: dict):
     """(params, merged SwarmResult, per-chunk metric partials) of a run whose chunks are all done."""
     from sim_core.montecarlo import merge_results
     from sim_core.params import from_dict
+    from sim_core.precision import pad_tracks
 
     from . import _sim_adapter as sa
 
@@ -227,6 +313,11 @@ def _merged_run(run_id: str, rec: dict, payloads: dict):
         tracks, partial = sa.read_tracks(run_dir(run_id) / "chunks" / f"{i:05d}.npz")
         parts.append(sa.result_from_chunk(params, payloads[i], tracks))
         partials.append(partial)
+    # the rounds of a precision run have growing time axes: earlier rounds' tracks are NaN-padded
+    # to the last (longest) axis, which is what a fixed run of the final rover count holds there
+    longest = max(parts, key=lambda r: r.time_s.size)
+    parts = [r if r.time_s.size == longest.time_s.size else
+             dataclasses.replace(pad_tracks(r, longest.time_s.size), time_s=longest.time_s) for r in parts]
     return params, merge_results(parts), partials
 
 
@@ -271,6 +362,8 @@ def render_maps(self, run_id: str) -> str:
     if st.cancel_requested(run_id):
         st.transition(run_id, "canceled")
         return "canceled"
+    if not _precision_gate(st, run_id, rec):
+        return "precision: more rovers"
     if not st.try_lock(run_id, "render", settings.hard_time_limit_s):
         return "locked"
     try:
@@ -301,6 +394,9 @@ def aggregate(self, run_id: str) -> str:
     payloads = st.chunk_results(run_id)
     if len(payloads) < n_chunks:
         return "chunks missing"
+    if not _precision_gate(st, run_id, rec):  # a re-triggered aggregate decides an undecided round
+        return "precision: more rovers"
+    rec = st.get(run_id) or rec  # with the precision report, if the gate just recorded it
     if not st.try_lock_aggregate(run_id, settings.hard_time_limit_s):
         return "locked"
     t_start, t_epoch = time.perf_counter(), time.time()
@@ -322,10 +418,14 @@ def aggregate(self, run_id: str) -> str:
                           "chunk_wall_time_s": [payloads[i].get("wall_time_s") for i in range(n_chunks)],
                           "chunks_finished_at": [payloads[i].get("finished_at") for i in range(n_chunks)],
                           "aggregated_by": self.request.hostname}
+            if rec.get("precision_report"):  # how many rovers the precision target took
+                provenance["precision_batches"] = rec["precision_report"]["batches"]
             result = {"statistics": swarm_statistics(merged), "metrics": metrics,
                       "provenance": provenance, "wall_time_s": merged.wall_time_s,
                       "rover_steps": merged.rover_steps,
                       "artifacts": {"trajectories": PRODUCT_FILES["trajectories"], "map": PRODUCT_FILES["map"]}}
+            if rec.get("precision_report"):
+                result["precision"] = rec["precision_report"]
             st.r.hincrby(st.run_key(run_id), "aggregations", 1)
             st.put_pending_result(run_id, result)
             st.finish_part_done(run_id, "summary", {"worker": self.request.hostname, "started_at": t_epoch,

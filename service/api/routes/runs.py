@@ -19,7 +19,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Path as PathParam, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from ... import _sim_adapter as sa
@@ -100,7 +100,33 @@ def status_body(request: Request, st: RunStore, rec: dict, *, partial: bool = Tr
         "created_at": _ts(rec["created_at"]), "started_at": _ts(rec.get("started_at")),
         "finished_at": _ts(rec.get("finished_at")), "last_updated_at": _ts(rec["updated_at"]),
         "error": rec.get("error"), "links": links,
+        **({"precision": _precision_status(rec)} if _adaptive(rec) else {}),
     }
+
+
+def _adaptive(rec: dict) -> bool:
+    return (rec.get("params") or {}).get("mission", {}).get("precision", {}).get("ci_halfwidth_rel") is not None
+
+
+def _precision_status(rec: dict) -> dict:
+    """A precision run's rover count is adaptive: ``progress.rovers_total`` (and the ETA) cover the
+    rovers planned so far; rounds are added until the interval is narrow enough or ``max_rovers``."""
+    pr = rec["params"]["mission"]["precision"]
+    report = rec.get("precision_report")
+    return json_safe({"adaptive": True, "response": pr["response"], "target_rel": pr["ci_halfwidth_rel"],
+                      "max_rovers": pr["max_rovers"], "batches": rec.get("precision_batches") or [],
+                      "rovers_total_final": bool(report), "last_round": rec.get("precision_last"),
+                      "report": report})
+
+
+def _with_precision(model: type[BaseModel], body: dict, status_code: int = 200):
+    """``body`` as ``model`` serializes it, plus its ``precision`` section. service.models does not
+    declare that field yet: returned as a JSONResponse so the response model does not drop it."""
+    if body.get("precision") is None:
+        return body
+    out = model.model_validate(body).model_dump(mode="json")
+    out["precision"] = body["precision"]
+    return JSONResponse(out, status_code=status_code)
 
 
 def _watchdog(st: RunStore, queue, rec: dict, stale_s: float) -> None:
@@ -118,20 +144,22 @@ def _accepted(response: Response, settings, run_id: str, request: Request) -> No
     response.headers["Retry-After"] = str(settings.retry_after_s)
 
 
-def admit(params, settings):
+def admit(params, settings, n_field: str = "mission.n_rovers"):
     """Per-run admission by cost (``sim_core.cost``): 422 naming the parameter, the estimate and the limit.
 
     Bounds: integration steps of the run, stored tracks, rovers (their per-rover results live in
-    Redis) and the kernel time of the longest-lived rover (a rover cannot be split across chunks)."""
+    Redis) and the kernel time of the longest-lived rover (a rover cannot be split across chunks).
+    ``n_field``: the parameter a rover-count limit names (a precision run is admitted at its
+    worst case, ``mission.precision.max_rovers``)."""
     from sim_core.constants import SOL_S
     from sim_core.cost import STEPS_PER_S_PER_THREAD, estimate_cost, expected_horizon_sols
 
     cost = estimate_cost(params, threads=1)  # a pool process runs the kernel on one thread
     if params.mission.n_rovers > settings.max_rovers_per_run:
-        raise cost_problem("mission.n_rovers", "rovers", params.mission.n_rovers, settings.max_rovers_per_run,
+        raise cost_problem(n_field, "rovers", params.mission.n_rovers, settings.max_rovers_per_run,
                            "rovers", "split the swarm into several runs")
     if cost.rover_steps > settings.max_run_rover_steps:
-        raise cost_problem("numerics.dt_s" if params.numerics.dt_s < 1.0 else "mission.n_rovers",
+        raise cost_problem("numerics.dt_s" if params.numerics.dt_s < 1.0 else n_field,
                            "integration steps (n_rovers x life / dt_s)", cost.rover_steps,
                            settings.max_run_rover_steps, "rover-steps",
                            "fewer rovers, a shorter duration_sols or a larger dt_s")
@@ -180,11 +208,13 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
     the key's queued + running runs would pass ``max_active_runs_per_key`` or
     ``max_key_inflight_rover_steps``."""
     from sim_core.params import ParameterError
+    from sim_core.precision import check_precision, with_n_rovers
 
     raw = body.model_dump(mode="json")
     labels = raw.pop("labels", None) or {}
     try:
         params, canon = sa.canonical(raw)
+        check_precision(params)  # max_rovers must admit the first batch
     except ParameterError as exc:
         more = f" (and {len(exc.errors) - 1} more)" if len(exc.errors) > 1 else ""
         raise ProblemException(422, f"{exc.field}: {exc.message}{more}", kind="invalid-parameters",
@@ -195,13 +225,17 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
         raise _field_problem("environment.terrain", "not a terrain this server offers (see GET /v1/environments)")
     if env.mcd_dir is not None and env.mcd_dir not in settings.mcd_dirs:
         raise _field_problem("environment.mcd_dir", "not an MCD directory this server offers (see GET /v1/environments)")
-    rover_sols = sa.expected_rover_sols(params)
+    # a precision run is admitted at its worst case, max_rovers (as study cases: service.studies.run_case)
+    adaptive = params.mission.precision.ci_halfwidth_rel is not None
+    worst = with_n_rovers(params, params.mission.precision.max_rovers) if adaptive else params
+    n_field = "mission.precision.max_rovers" if adaptive else "mission.n_rovers"
+    rover_sols = sa.expected_rover_sols(worst)
     if rover_sols > settings.max_rover_sols:
         raise ProblemException(422, f"run of {rover_sols:.3g} rover-sols exceeds the cap of {settings.max_rover_sols:.3g}",
                                kind="run-too-large", title="Run too large",
-                               errors=[{"field": "mission.n_rovers", "message": f"n_rovers x sols must be <= {settings.max_rover_sols:g}",
+                               errors=[{"field": n_field, "message": f"n_rovers x sols must be <= {settings.max_rover_sols:g}",
                                         "estimate": rover_sols, "limit": settings.max_rover_sols, "unit": "rover-sols"}])
-    cost = admit(params, settings)
+    cost = admit(worst, settings, n_field)
 
     # labels are in the Idempotency-Key fingerprint: a retry with other labels is a different request
     fingerprint = hashlib.sha256(json.dumps({"params": canon, "labels": labels}, sort_keys=True).encode()).hexdigest()
@@ -238,9 +272,18 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
         raise cost_problem("mission.n_rovers", "integration steps queued or running for this key, this run included",
                            inflight + cost.rover_steps, settings.max_key_inflight_rover_steps, "rover-steps",
                            "wait for earlier runs to finish", status=429)
-    chunks = plan(params, cost, settings)
-    st.create(owner=owner, params=canon, chunks=chunks, dedup_key=dkey, rover_sols_total=rover_sols, run_id=run_id,
+    if adaptive:  # the first batch is planned like a fixed run; later batches reuse its chunk size
+        from sim_core.cost import estimate_cost
+
+        chunks = plan(params, estimate_cost(params, threads=1), settings)
+    else:
+        chunks = plan(params, cost, settings)
+    # rover_steps_total (the key's in-flight budget) holds the worst case; rover_sols_total the plan so far
+    st.create(owner=owner, params=canon, chunks=chunks, dedup_key=dkey,
+              rover_sols_total=sa.expected_rover_sols(params), run_id=run_id,
               labels=labels, rover_steps_total=cost.rover_steps)
+    if adaptive:
+        st.init_precision(run_id, params.mission.n_rovers)
     holder = st.claim_dedup(dkey, run_id)
     if holder is not None and holder != run_id:
         other = _live_run(st, holder)
@@ -331,7 +374,8 @@ async def get_run(request: Request, run_id: RunId, st: StoreDep, queue: QueueDep
         await run_in_threadpool(_watchdog, st, queue, rec, settings.aggregate_stale_s)
     except Exception:  # noqa: BLE001 - the watchdog must never break a status read
         pass
-    return await run_in_threadpool(lambda: status_body(request, st, rec, caller=_owner, admins=settings.admins))
+    body = await run_in_threadpool(lambda: status_body(request, st, rec, caller=_owner, admins=settings.admins))
+    return _with_precision(RunStatus, body)
 
 
 @router.delete("/{run_id}", response_model=RunStatus, summary="Cancel a run (the record is kept)",
@@ -410,11 +454,13 @@ def get_result(request: Request, run_id: RunId, st: StoreDep, _owner: OwnerDep):
         raise ProblemException(409, f"run {run_id} is {rec['status']}; the result exists once it has succeeded",
                                kind="run-not-finished", title="Result not available", run_status=rec["status"])
     res: dict[str, Any] = rec["result"]
-    return {"id": run_id, "statistics": res["statistics"], "metrics": res.get("metrics", {}),
-            "parameters": rec["params"], "provenance": res["provenance"],
-            "artifacts": {k: str(request.url_for("get_artifact", run_id=run_id, name=k)) for k in ARTIFACTS},
-            "wall_time_s": res["wall_time_s"], "created_at": _ts(rec["created_at"]),
-            "finished_at": _ts(rec.get("finished_at"))}
+    # a precision run: parameters carry the final n_rovers, ``precision`` the PrecisionReport
+    return _with_precision(RunResult, {
+        "id": run_id, "statistics": res["statistics"], "metrics": res.get("metrics", {}),
+        "parameters": rec["params"], "provenance": res["provenance"],
+        "artifacts": {k: str(request.url_for("get_artifact", run_id=run_id, name=k)) for k in ARTIFACTS},
+        "wall_time_s": res["wall_time_s"], "created_at": _ts(rec["created_at"]),
+        "finished_at": _ts(rec.get("finished_at")), "precision": res.get("precision")})
 
 
 @router.get("/{run_id}/artifacts/{name}", summary="Download a product: trajectories (netCDF), map, coverage or plots (PNG)",
