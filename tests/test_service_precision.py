@@ -70,7 +70,8 @@ def test_precision_run_reaches_the_target_and_equals_fixed_runs(client, worker_s
 
     def hammer() -> None:
         while not stop.wait(0.05):
-            celery_app.send_task("tumbleweed.aggregate", args=[run_id], queue=q)
+            for _ in range(3):  # a burst: three pool processes decide at once
+                celery_app.send_task("tumbleweed.aggregate", args=[run_id], queue=q)
             n = len(json.loads(_rec(worker_settings, run_id).get("chunks", "[]")))
             if n:
                 celery_app.send_task("tumbleweed.run_chunk", args=[run_id, n - 1], queue=q)
