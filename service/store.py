@@ -22,7 +22,7 @@ Keys (``P`` = ``settings.key_prefix``)::
     P:run:{id}:extend       precision-round lock (SET NX EX): one caller decides whether the run grows
 
 A run with ``mission.precision.ci_halfwidth_rel`` set grows by rounds: ``precision_batches`` (JSON, the
-planned rover count after each batch), ``precision_last`` (JSON, the interval after the last finished
+planned rover count after each batch), ``precision_chunk_rovers`` (chunk size of later batches), ``precision_last`` (JSON, the interval after the last finished
 round), ``precision_report`` (JSON, the PrecisionReport once the run stops growing) and ``extensions``
 (rounds appended) in the run hash; ``chunks`` and ``params.mission.n_rovers`` grow with each round.
 
@@ -429,9 +429,11 @@ class RunStore:
         self.r.hset(self.run_key(run_id), "updated_at", repr(time.time()))
 
     # ------------------------------------------------------------------ precision (adaptive rover count)
-    def init_precision(self, run_id: str, first_batch: int) -> None:
-        """Mark a new run as adaptive: its first batch is its planned chunks (before any dispatch)."""
-        self.r.hset(self.run_key(run_id), "precision_batches", json.dumps([int(first_batch)]))
+    def init_precision(self, run_id: str, first_batch: int, chunk_rovers: int) -> None:
+        """Mark a new run as adaptive (before any dispatch): its first batch is its planned chunks,
+        later batches are cut into chunks of ``chunk_rovers``."""
+        self.r.hset(self.run_key(run_id), mapping={"precision_batches": json.dumps([int(first_batch)]),
+                                                   "precision_chunk_rovers": str(int(chunk_rovers))})
 
     def extend_run(self, run_id: str, n_chunks: int, chunks: list, params: dict, batches: list[int],
                    rover_sols_total: float, last: dict) -> bool:

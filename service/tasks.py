@@ -263,7 +263,8 @@ def _precision_round(st: RunStore, run_id: str, rec: dict) -> bool:
     if want is None:
         st.record_precision(run_id, precision_report(pr, mean, half, rel, batches).to_dict())
         return True
-    size = chunks[0][1] - chunks[0][0]  # the original plan's chunk size
+    # the chunk size planned at submission for the worst case (max_rovers): max_chunks holds even there
+    size = int(rec.get("precision_chunk_rovers") or (chunks[0][1] - chunks[0][0]))
     new = [[a, min(want, a + size)] for a in range(n, want, size)]
     grown = {**rec["params"], "mission": {**rec["params"]["mission"], "n_rovers": int(want)}}
     last = {"n_rovers": n, "mean": mean, "halfwidth": half, "achieved_rel": rel}

@@ -116,7 +116,10 @@ def test_precision_run_reaches_the_target_and_equals_fixed_runs(client, worker_s
     assert int(rec["extensions"]) == len(rep["batches"]) - 1 and rec["aggregations"] == "1"
     chunks = json.loads(rec["chunks"])
     assert [a for a, _ in chunks] == [0] + [b for _, b in chunks[:-1]] and chunks[-1][1] == n
-    assert max(b - a for a, b in chunks) == 4  # the original plan's chunk size
+    # the first batch as a fixed run of 6 plans it (chunks of 4); later ones in the chunk size planned
+    # for max_rovers (400 rovers in at most max_chunks = 32 chunks: 13)
+    assert chunks[:2] == [[0, 4], [4, 6]] and rec["precision_chunk_rovers"] == "13"
+    assert max(b - a for a, b in chunks[2:]) == 13
     # identical to one in-process fixed-size run of the final rover count ...
     assert out["statistics"] == _stats(fixed) == _stats(want_res)
     # ... and to a service run of that n_rovers (no precision target)

@@ -272,18 +272,22 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
         raise cost_problem("mission.n_rovers", "integration steps queued or running for this key, this run included",
                            inflight + cost.rover_steps, settings.max_key_inflight_rover_steps, "rover-steps",
                            "wait for earlier runs to finish", status=429)
-    if adaptive:  # the first batch is planned like a fixed run; later batches reuse its chunk size
+    if not adaptive:
+        chunks = plan(params, cost, settings)
+    else:
+        # the first batch is planned like a fixed run of its size; later batches are cut in the chunk
+        # size planned for the worst case (max_rovers), so max_chunks holds however far the run grows
         from sim_core.cost import estimate_cost
 
+        later = plan(worst, cost, settings)
+        chunk_rovers = later[0][1] - later[0][0]
         chunks = plan(params, estimate_cost(params, threads=1), settings)
-    else:
-        chunks = plan(params, cost, settings)
     # rover_steps_total (the key's in-flight budget) holds the worst case; rover_sols_total the plan so far
     st.create(owner=owner, params=canon, chunks=chunks, dedup_key=dkey,
               rover_sols_total=sa.expected_rover_sols(params), run_id=run_id,
               labels=labels, rover_steps_total=cost.rover_steps)
     if adaptive:
-        st.init_precision(run_id, params.mission.n_rovers)
+        st.init_precision(run_id, params.mission.n_rovers, chunk_rovers)
     holder = st.claim_dedup(dkey, run_id)
     if holder is not None and holder != run_id:
         other = _live_run(st, holder)
