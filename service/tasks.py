@@ -395,9 +395,6 @@ def aggregate(self, run_id: str) -> str:
     payloads = st.chunk_results(run_id)
     if len(payloads) < n_chunks:
         return "chunks missing"
-    if not _precision_gate(st, run_id, rec):  # a re-triggered aggregate decides an undecided round
-        return "precision: more rovers"
-    rec = st.get(run_id) or rec  # with the precision report, if the gate just recorded it
     if not st.try_lock_aggregate(run_id, settings.hard_time_limit_s):
         return "locked"
     t_start, t_epoch = time.perf_counter(), time.time()
@@ -405,6 +402,9 @@ def aggregate(self, run_id: str) -> str:
         if st.cancel_requested(run_id):
             st.transition(run_id, "canceled")
             return "canceled"
+        if not _precision_gate(st, run_id, rec):  # a re-triggered aggregate decides an undecided round
+            return "precision: more rovers"
+        rec = st.get(run_id) or rec  # with the precision report, if the gate just recorded it
         if "summary" not in st.finished_parts(run_id) or st.pending_result(run_id) is None:
             params, merged, partials = _merged_run(run_id, rec, payloads)
             _, climate = build_environment(params.environment, params.rover.radius_m)

@@ -11,13 +11,12 @@ import time
 
 import numpy as np
 import redis
-
 from conftest import make_client, wait_status
 
 from service.store import json_safe
 
 # short exponential lifetimes: the shared time axis grows with the rover count, so the rounds'
-# chunks have different axes (the padding path); first batch 6 on chunks of 4 rovers
+# chunks have different axes (the padding path); first batch 6 (chunks of 4 rovers with the test settings)
 BASE = {"mission": {"n_rovers": 6, "lifetime": {"model": "exponential", "mean_sols": 0.3}},
         "numerics": {"dt_s": 60.0}, "seed": 11}
 
