@@ -57,3 +57,32 @@ def test_cap_is_reported_and_off_means_one_batch():
     with pytest.raises(ParameterError) as e:
         _params(ci_halfwidth_rel=0.0)
     assert e.value.field == "mission.precision.ci_halfwidth_rel"
+
+
+def test_precision_step_is_the_rule_simulate_to_precision_applies():
+    """The one copy of the batching rule (the chunked service calls it too): stop when the target is
+    met, at max_rovers or with the target off; else the count the spread predicts, within bounds."""
+    from sim_core.params import Precision
+    from sim_core.precision import precision_step
+
+    rng = np.random.default_rng(3)
+    x = rng.exponential(1.0, 10)
+    mean, half, rel, want = precision_step(x, Precision(ci_halfwidth_rel=rel_of(x) * 0.5, max_rovers=1000), 10)
+    assert (mean, half) == (float(np.mean(x)), 1.96 * float(np.std(x, ddof=1)) / math.sqrt(10))
+    assert want == min(40, math.ceil(10 * 4 * 1.1))  # (rel/target)^2 = 4, +10 %, at most 4x
+    assert precision_step(x, Precision(ci_halfwidth_rel=rel_of(x), max_rovers=1000), 10)[3] is None  # met
+    assert precision_step(x, Precision(ci_halfwidth_rel=0.01, max_rovers=10), 10)[3] is None  # at the cap
+    assert precision_step(x, Precision(ci_halfwidth_rel=0.01, max_rovers=25), 10)[3] == 25  # up to the cap
+    assert precision_step(x, Precision(ci_halfwidth_rel=rel_of(x) / 1.01, max_rovers=1000), 10)[3] == 20  # >= n + first
+    assert precision_step(x, Precision(), 10)[3] is None  # target off: one batch
+    # the batches of a precision run are exactly the rule applied to the rovers so far
+    params = _params(response="distance_km", ci_halfwidth_rel=0.35, max_rovers=400)
+    res, rep = simulate_to_precision(params)
+    d = res.distance_m / 1e3
+    for a, b in zip(rep.batches, rep.batches[1:]):
+        assert precision_step(d[:a], params.mission.precision, 6)[3] == b
+    assert precision_step(d, params.mission.precision, 6)[3] is None
+
+
+def rel_of(x: np.ndarray) -> float:
+    return 1.96 * float(np.std(x, ddof=1)) / math.sqrt(x.size) / abs(float(np.mean(x)))
