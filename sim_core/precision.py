@@ -22,8 +22,16 @@ from .metrics.stats import per_rover_table
 from .montecarlo import SwarmResult, merge_results, simulate_chunk
 from .params import ParameterError, SimulationParams, validate
 
-__all__ = ["PrecisionReport", "simulate_to_precision", "halfwidth_rel", "with_n_rovers", "check_precision",
-           "precision_step", "precision_report", "pad_tracks"]
+__all__ = [
+    "PrecisionReport",
+    "check_precision",
+    "halfwidth_rel",
+    "pad_tracks",
+    "precision_report",
+    "precision_step",
+    "simulate_to_precision",
+    "with_n_rovers",
+]
 
 #: two-sided 95 % normal quantile, as in sim_core.metrics.stats
 Z95 = 1.96

@@ -67,7 +67,7 @@ def test_precision_step_is_the_rule_simulate_to_precision_applies():
 
     rng = np.random.default_rng(3)
     x = rng.exponential(1.0, 10)
-    mean, half, rel, want = precision_step(x, Precision(ci_halfwidth_rel=rel_of(x) * 0.5, max_rovers=1000), 10)
+    mean, half, _, want = precision_step(x, Precision(ci_halfwidth_rel=rel_of(x) * 0.5, max_rovers=1000), 10)
     assert (mean, half) == (float(np.mean(x)), 1.96 * float(np.std(x, ddof=1)) / math.sqrt(10))
     assert want == min(40, math.ceil(10 * 4 * 1.1))  # (rel/target)^2 = 4, +10 %, at most 4x
     assert precision_step(x, Precision(ci_halfwidth_rel=rel_of(x), max_rovers=1000), 10)[3] is None  # met
