@@ -13,7 +13,8 @@ Answers at a chosen precision (``mission.precision.ci_halfwidth_rel``): when eve
 is done, :func:`_precision_gate` (before any aggregation) reads the per-rover response of the
 finished chunks and applies ``sim_core.precision.precision_step``; if the interval is still too
 wide and ``max_rovers`` not reached, it appends the chunks of the next batch (rovers ``[n, n_next)``,
-the original chunk size) to the run record and dispatches them, else it records the
+in the chunk size planned at submission for max_rovers) to the run record and dispatches them
+(the reaper re-dispatches them like any chunk if a message is lost), else it records the
 PrecisionReport and the aggregation goes on as for a fixed run. One caller per round decides (the
 ``extend`` lock) and the append is a compare-and-set on the chunk list, so duplicate deliveries
 never add a round twice. Rover streams do not depend on batching: the result is the fixed run of
