@@ -14,14 +14,7 @@ import typing
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    create_model,
-    model_serializer,
-    model_validator,
-)
+from pydantic import BaseModel, ConfigDict, Field, create_model, model_serializer
 
 from sim_core.params import SimulationParams
 
@@ -29,6 +22,8 @@ __all__ = [
     "STATUSES",
     "TERMINAL",
     "FieldError",
+    "PrecisionReport",
+    "PrecisionStatus",
     "Metrics",
     "Problem",
     "ResultParameters",
@@ -134,15 +129,6 @@ StudyBaseParameters: type[BaseModel] = _RunRequestBase
 class RunRequest(_RunRequestBase):  # type: ignore[valid-type, misc]
     """POST /v1/runs body (see ``sim_core.params``); omitted fields take the paper's defaults."""
 
-    @model_validator(mode="after")
-    def _no_precision_on_runs(self):
-        # the chunked run path has a fixed rover count: refuse rather than silently ignore the target
-        if self.mission.precision.ci_halfwidth_rel is not None:
-            raise ValueError("mission.precision.ci_halfwidth_rel: answers at a chosen precision are computed for "
-                             "study cases (POST /v1/studies, execution batched) and by sim_core.precision; "
-                             "POST /v1/runs runs a fixed mission.n_rovers")
-        return self
-
 
 class FieldError(BaseModel):
     field: str = Field(description="dotted parameter name, e.g. rover.mass_kg")
@@ -179,6 +165,40 @@ class Interval(BaseModel):
     ci95: list[float | None] = Field(description="95 % normal confidence interval of the mean")
 
 
+class PrecisionReport(BaseModel):
+    """How a run at a chosen precision ended (sim_core.precision.PrecisionReport)."""
+
+    response: str = Field(description="per-rover quantity whose mean the target is on, e.g. distance_km")
+    target_rel: float | None = Field(description="asked half-width of the 95 % interval relative to the mean [-]")
+    achieved_rel: float | None = Field(description="relative half-width of the final 95 % interval [-] (null: mean 0)")
+    mean: float | None = Field(description="final mean of the response [unit of the response]")
+    halfwidth: float | None = Field(description="final 95 % half-width [unit of the response]")
+    n_rovers: int = Field(description="rovers it took [-]")
+    batches: list[int] = Field(description="rovers after each batch [-]")
+    reached: bool = Field(description="false when max_rovers was hit before the target")
+
+
+class PrecisionRound(BaseModel):
+    n_rovers: int | None = Field(None, description="rovers of the finished rounds [-] (null before the first round ends)")
+    mean: float | None = Field(None, description="mean of the response over them [unit of the response]")
+    halfwidth: float | None = Field(None, description="95 % half-width [unit of the response]")
+    achieved_rel: float | None = Field(None, description="half-width relative to the mean [-]")
+
+
+class PrecisionStatus(BaseModel):
+    """A run with mission.precision: the rover count grows by rounds until the interval is narrow enough."""
+
+    adaptive: bool = Field(True, description="the rover count is adaptive: progress.rovers_total and the ETA "
+                           "cover the rovers planned so far")
+    response: str
+    target_rel: float = Field(description="asked relative half-width of the 95 % interval [-]")
+    max_rovers: int = Field(description="rover cap [-]")
+    batches: list[int] = Field(default_factory=list, description="planned rovers after each round [-]")
+    rovers_total_final: bool = Field(description="true once the run stops growing")
+    last_round: PrecisionRound | None = Field(None, description="the interval after the last finished round")
+    report: PrecisionReport | None = Field(None, description="how it ended (once it stops growing)")
+
+
 class RunStatus(BaseModel):
     id: str
     status: Literal["queued", "running", "succeeded", "failed", "canceled"]
@@ -200,6 +220,7 @@ class RunStatus(BaseModel):
     finished_at: datetime | None = None
     last_updated_at: datetime
     error: Problem | None = None
+    precision: PrecisionStatus | None = Field(None, description="mission.precision runs only: rounds and how it ended")
     links: dict[str, str] = Field(default_factory=dict)
 
 
@@ -326,6 +347,8 @@ class RunResult(BaseModel):
     provenance: dict[str, Any]
     artifacts: dict[str, str] = Field(description="product URLs: trajectories (netCDF), map, coverage and plots (PNG)")
     wall_time_s: float = Field(description="sum of chunk kernel times [s]")
+    precision: PrecisionReport | None = Field(None, description="mission.precision runs only: how many rovers it took "
+                                              "(parameters.mission.n_rovers is that final count)")
     created_at: datetime
     finished_at: datetime | None = None
 

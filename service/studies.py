@@ -268,6 +268,8 @@ def _collect(ss: StudyStore, run_store, study_id: str, spec: StudySpec, index: i
             case.update(status="succeeded", responses=extract_responses(spec, run["result"]), error=None,
                         stderr=response_stderr(spec, run["result"]),
                         n_rovers=(run.get("params") or {}).get("mission", {}).get("n_rovers"))
+            if run["result"].get("precision"):  # a precision run: the case says how many rovers it took
+                case["precision"] = run["result"]["precision"]
         except ResponseError as exc:
             case.update(status="failed", error={"type": "https://tumbleweed.example/problems/response-missing",
                                                 "title": "Response missing", "status": 422, "detail": str(exc)})

@@ -103,8 +103,18 @@ def _simulate(args) -> int:
     except ParameterError as exc:
         print(f"tumbleweed: invalid parameters: {exc}", file=sys.stderr)
         return 2
-    cost = estimate_cost(params)
-    print(f"cost estimate: {cost.summary()}", file=sys.stderr)
+    adaptive = params.mission.precision.ci_halfwidth_rel is not None
+    if adaptive:  # rovers are added until the interval is narrow: admitted at the worst case, max_rovers
+        from .precision import check_precision, with_n_rovers
+
+        try:
+            check_precision(params)
+        except ParameterError as exc:
+            print(f"tumbleweed: invalid parameters: {exc}", file=sys.stderr)
+            return 2
+    cost = estimate_cost(with_n_rovers(params, params.mission.precision.max_rovers) if adaptive else params)
+    print(f"cost estimate{' (at mission.precision.max_rovers)' if adaptive else ''}: {cost.summary()}",
+          file=sys.stderr)
     over = cost.exceeds(MAX_ROVER_STEPS, MAX_MEMORY_BYTES)
     if over and not args.force:
         print(f"tumbleweed: refusing a run this large ({'; '.join(over)}); reduce mission.n_rovers, "
@@ -138,14 +148,30 @@ def _simulate(args) -> int:
         _warm_kernel(params, env)
     if sum(propagate_swarm_from.stats.cache_misses.values()):
         print("  (compiled once; later runs load it from the cache)", file=sys.stderr)
-    bar = _Bar("simulating")
+    report = None
+    bar = None if adaptive else _Bar("simulating")
     try:
-        result = simulate(params, environment=env, callback=bar)
+        if adaptive:
+            from .precision import simulate_to_precision
+
+            pr = params.mission.precision
+            with _phase(f"simulating until the 95 % interval of {pr.response} is within "
+                        f"{100 * pr.ci_halfwidth_rel:g} % (rovers added in batches, at most {pr.max_rovers})"):
+                result, report = simulate_to_precision(params, environment=env)
+        else:
+            result = simulate(params, environment=env, callback=bar)
     except ParameterError as exc:  # the numerics diverged: nothing is written
-        bar.close()
+        if bar is not None:
+            bar.close()
         print(f"tumbleweed: {exc}", file=sys.stderr)
         return 2
-    bar.close()
+    if bar is not None:
+        bar.close()
+    if report is not None:
+        print(f"precision: {report.response} = {report.mean:.4g} +/- {report.halfwidth:.3g} (95 %), "
+              f"{100 * report.achieved_rel:.2f} % of the mean "
+              f"{'<=' if report.reached else '> (max_rovers reached)'} {100 * report.target_rel:g} % "
+              f"with {report.n_rovers} rovers (batches {', '.join(map(str, report.batches))})")
     stats = swarm_statistics(result)
     print(format_table10(stats))
     print(f"{result.rover_steps:.3e} rover-steps in {result.wall_time_s:.2f} s "

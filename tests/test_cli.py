@@ -217,3 +217,31 @@ def test_diverging_euler_is_a_clear_error_not_a_crash(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "numerics.dt_s" in r.stderr and "diverged" in r.stderr and "semi_implicit" in r.stderr
     assert not out.exists()
+
+
+def test_simulate_at_a_chosen_precision(tmp_path):
+    """mission.precision in the CLI: rovers are added until the interval is narrow, the run is the
+    fixed-size run of the final count and stats.json says how many rovers it took."""
+    from sim_core.metrics import swarm_statistics
+    from sim_core.montecarlo import simulate
+    from sim_core.params import from_dict
+
+    body = {"mission": {"n_rovers": 4, "duration_sols": 0.5,
+                        "precision": {"response": "distance_km", "ci_halfwidth_rel": 0.3, "max_rovers": 2000}},
+            "metrics": {"enabled": False}, "seed": 2}
+    (tmp_path / "p.json").write_text(json.dumps(body))
+    r = _run("simulate", str(tmp_path / "p.json"), "--out", str(tmp_path / "out"))
+    assert r.returncode == 0, r.stderr
+    assert "at mission.precision.max_rovers" in r.stderr and "precision: distance_km = " in r.stdout
+    stats = json.loads((tmp_path / "out" / "stats.json").read_text())
+    rep = stats["provenance"]["precision"]
+    n = stats["parameters"]["mission"]["n_rovers"]
+    assert rep["reached"] and rep["n_rovers"] == n > 4 and rep["batches"][0] == 4 and rep["batches"][-1] == n
+    d = stats["statistics"]["distance_km"]
+    assert 1.96 * d["std"] / d["n"] ** 0.5 / d["avg"] <= 0.3  # the interval really is that narrow
+    fixed = simulate(from_dict({**body, "mission": {**body["mission"], "n_rovers": n, "precision": {}}}))
+    assert d["avg"] == swarm_statistics(fixed)["distance_km"]["avg"]
+    # max_rovers below the first batch is named before anything runs
+    r = _run("simulate", str(tmp_path / "p.json"), "--set", "mission.precision.max_rovers=2", "--out",
+             str(tmp_path / "o2"))
+    assert r.returncode == 2 and "mission.precision.max_rovers" in r.stderr and not (tmp_path / "o2").exists()

@@ -138,9 +138,11 @@ def check_study_cost(spec, design, settings: Settings) -> float:
     are recorded as failed cases). Returns the sum [rover-steps].
 
     Only ``mission.*`` and ``numerics.*`` enter the estimate: when no factor varies them, every
-    case costs what the base costs (a 10^5-case study is checked at once)."""
+    case costs what the base costs (a 10^5-case study is checked at once). A case with
+    ``mission.precision`` counts at ``max_rovers``, its worst case (as ``POST /v1/runs``)."""
     from sim_core.cost import estimate_cost
     from sim_core.params import ParameterError, from_dict
+    from sim_core.precision import with_n_rovers
     from sim_core.studies.design import case_parameters
 
     limit, n = settings.max_study_rover_steps, len(design.cases)
@@ -150,7 +152,10 @@ def check_study_cost(spec, design, settings: Settings) -> float:
     def cost_of(i: int) -> float | None:
         d = case_parameters(spec, design.cases[i], design.seeds[i])
         try:
-            return estimate_cost(from_dict({k: d[k] for k in ("mission", "numerics") if k in d}), threads=1).rover_steps
+            p = from_dict({k: d[k] for k in ("mission", "numerics") if k in d})
+            if p.mission.precision.ci_halfwidth_rel is not None:  # a precision case: its worst case, as POST /v1/runs
+                p = with_n_rovers(p, p.mission.precision.max_rovers)
+            return estimate_cost(p, threads=1).rover_steps
         except (ParameterError, ValueError, TypeError, KeyError):
             return None
 
