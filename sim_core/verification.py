@@ -145,7 +145,12 @@ def _ode_reference(case: Case, t_eval: np.ndarray) -> np.ndarray:
 
             def rhs(_t, vv, direction=direction):
                 s = math.hypot(vv[0], vv[1])
-                d = vv / s if s > tiny else direction
+                if s > tiny:
+                    d = vv / s
+                elif direction is not None:
+                    d = direction
+                else:  # a trial stage past the stop event (scipy >= 1.17 probes there): no sliding direction
+                    d = np.zeros(2)
                 return drive(vv) - af * d
 
             def stop(_t, vv):
