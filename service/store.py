@@ -451,3 +451,18 @@ class RunStore:
 
     def ping(self) -> bool:
         return bool(self.r.ping())
+
+    # ------------------------------------------------------------------ archive (dashboard; appended, issue 17)
+    def set_archived(self, run_id: str, archived: bool) -> None:
+        """``archived`` = "1" hides a run from the dashboard's default run list; nothing else changes
+        (not its expiry, not its dedup key, not its products)."""
+        if archived:
+            self.r.hset(self.run_key(run_id), mapping={"archived": "1", "updated_at": repr(time.time())})
+        else:
+            pipe = self.r.pipeline()
+            pipe.hdel(self.run_key(run_id), "archived")
+            pipe.hset(self.run_key(run_id), "updated_at", repr(time.time()))
+            pipe.execute()
+
+    def archived(self, run_id: str) -> bool:
+        return self.r.hget(self.run_key(run_id), "archived") == "1"

@@ -23,8 +23,8 @@ from ..models import TERMINAL
 from ..store import RunStore
 
 __all__ = ["flatten", "labels_of", "study_of", "run_row", "list_rows", "provenance", "param_fields",
-           "stat_rows", "metric_rows", "files_of", "compare", "fmt", "server_commit", "studies", "run_factors",
-           "study_view"]
+           "files_of", "compare", "compare_csv", "delta", "fmt", "server_commit", "studies", "run_factors",
+           "study_view", "unit_for", "wilson_interval", "metric_sections", "headlines", "sort_rows", "design_columns"]
 
 NOT_RECORDED = None  # rendered as "not recorded"
 
@@ -50,6 +50,25 @@ def fmt(v: Any, digits: int = 4) -> str:
     if isinstance(v, (list, tuple, dict)):
         return json.dumps(v)
     return str(v)
+
+
+def unit_text(u: str | None) -> str:
+    """A unit for display: dimensionless quantities show "1" (SI), a missing unit "—"."""
+    if not u:
+        return "—"
+    return "1" if u == "-" else u
+
+
+def fmt_q(v: Any, unit: str = "-", digits: int = 3) -> str:
+    """A headline number: fractions as per cent, large values with thousands separators, else :func:`fmt`."""
+    if not _num(v) or not math.isfinite(v):
+        return fmt(v)
+    if unit == "fraction":
+        p = 100 * v
+        return "0 %" if p == 0 else (f"{p:.{digits}g} %" if abs(p) >= 0.01 else f"{p:.1e} %")
+    if abs(v) >= 10 ** digits and abs(v) < 1e9:
+        return f"{v:,.0f}".replace(",", "\u2009")  # thin space: 47 730
+    return fmt(v, digits)
 
 
 def ts(x: float | None) -> str | None:
@@ -125,8 +144,13 @@ def run_row(st: RunStore, rec: dict) -> dict[str, Any]:
             "chunks_done": len(done), "chunks_total": len(chunks), "n_rovers": n,
             "duration_sols": (p.get("mission") or {}).get("duration_sols"), "seed": p.get("seed"),
             "created": ts(rec.get("created_at")), "created_at": rec.get("created_at"), "eta_s": eta,
-            "cancel_requested": rec.get("cancel_requested", False),
+            "cancel_requested": rec.get("cancel_requested", False), "archived": is_archived(rec),
             "error": (rec.get("error") or {}).get("title") if rec.get("error") else None}
+
+
+def is_archived(rec: dict) -> bool:
+    """The ``archived`` field of the run record (set by PUT /v1/runs/{id}/archive)."""
+    return str(rec.get("archived", "")).lower() in ("1", "true")
 
 
 def studies(st: RunStore, limit: int = 50) -> tuple[list[dict], dict[str, list[str]]]:
@@ -212,9 +236,71 @@ def study_view(st: RunStore, study_id: str) -> dict[str, Any] | None:
             "created": ts(rec.get("created_at")), "finished": ts(rec.get("finished_at"))}
 
 
+KEY_METRICS = (("distance_km", "mean distance", "km"), ("fraction_moved", "moved", "fraction"))
+SORTS = ("created", "status", "owner", "n_rovers", "distance_km", "fraction_moved")
+_STATUS_ORDER = {"running": 0, "queued": 1, "failed": 2, "canceled": 3, "succeeded": 4}
+
+
+def key_metrics(rec: dict) -> dict[str, Any]:
+    """The run list's metric columns, from the result's statistics (``None`` before it succeeded)."""
+    st = (rec.get("result") or {}).get("statistics") or {} if rec.get("status") == "succeeded" else {}
+    d = st.get("distance_km")
+    return {"distance_km": d.get("avg") if isinstance(d, dict) else None,
+            "fraction_moved": st.get("fraction_of_rovers_that_moved")}
+
+
+def design_columns(rows: list[dict], max_cols: int = 8) -> list[dict[str, str]]:
+    """Parameters whose value differs between the listed runs (schema order, the seed excluded: it has
+    its own column), with their units: ``[{"name", "label", "unit"}]``."""
+    flats = [r["_flat"] for r in rows]
+    if len(flats) < 2:
+        return []
+    order = {f["name"]: i for i, f in enumerate(_schema())}
+    units = {f["name"]: f.get("unit") or "-" for f in _schema()}
+    keys = sorted({k for fl in flats for k in fl} - {"seed"}, key=lambda k: (order.get(k, 10**6), k))
+    cols = []
+    for k in keys:
+        if len({json.dumps(fl.get(k), sort_keys=True) for fl in flats}) > 1:
+            cols.append({"name": k, "label": k.split(".", 1)[-1], "unit": units.get(k, "-")})
+    return cols[:max_cols]
+
+
+def sort_rows(rows: list[dict], sort: str | None, desc: bool | None = None) -> list[dict]:
+    """Sort the run list by ``sort`` (one of SORTS, or ``p:<parameter>``); missing values last either way.
+
+    Default direction: newest / largest first for created and the metrics, ascending otherwise."""
+    sort = sort or "created"
+    if desc is None:
+        desc = sort in ("created", "distance_km", "fraction_moved")
+
+    def value(r: dict) -> Any:
+        if sort == "created":
+            return r.get("created_at")
+        if sort == "status":
+            return _STATUS_ORDER.get(r["status"], 9)
+        if sort in ("owner", "n_rovers"):
+            return r.get(sort)
+        if sort in ("distance_km", "fraction_moved"):
+            return r["metrics"].get(sort)
+        if sort.startswith("p:"):
+            v = r["_flat"].get(sort[2:])
+            return v if _num(v) or isinstance(v, str) else (json.dumps(v) if v is not None else None)
+        raise ValueError(f"unknown sort key {sort!r}")
+
+    have = [r for r in rows if value(r) is not None]
+    missing = [r for r in rows if value(r) is None]
+    nums = all(_num(value(r)) for r in have)
+    have.sort(key=(lambda r: value(r)) if nums else (lambda r: str(value(r))), reverse=desc)
+    return have + missing
+
+
 def list_rows(st: RunStore, *, owner: str | None = None, label: str | None = None, study: str | None = None,
-              status: str | None = None, limit: int = 200) -> tuple[list[dict], dict[str, Any]]:
-    """Newest runs first, filtered; plus the facets (owners, labels, studies) for the filter menus."""
+              status: str | None = None, archived: str | None = None, sort: str | None = None,
+              desc: bool | None = None, me: str | None = None, admins: frozenset[str] = frozenset(),
+              limit: int = 200) -> tuple[list[dict], dict[str, Any]]:
+    """The run list, filtered and sorted (newest first by default; archived runs hidden unless
+    ``archived`` is ``show`` or ``only``); plus the facets (owners, labels, studies) for the filter menus
+    and ``columns``: the design-variable columns (parameters differing between the listed runs)."""
     ids, _total = st.list(0, limit)
     study_list, run_studies = studies(st)
     factors = run_factors(st)
@@ -235,8 +321,20 @@ def list_rows(st: RunStore, *, owner: str | None = None, label: str | None = Non
             continue
         if status and rec["status"] != status:
             continue
-        rows.append({**run_row(st, rec), "studies": stu, "factors": factors.get(run_id, {})})
-    return rows, {"owners": sorted(facets["owners"]), "labels": sorted(facets["labels"]), "studies": study_list}
+        arch = is_archived(rec)
+        if (archived == "only" and not arch) or (archived not in ("show", "only") and arch):
+            continue
+        rows.append({**run_row(st, rec), "studies": stu, "factors": factors.get(run_id, {}),
+                     "metrics": key_metrics(rec), "_flat": flatten(rec.get("params") or {}),
+                     "can_edit": me is not None and (rec.get("owner") in (None, me) or me in admins)})
+    rows = sort_rows(rows, sort, desc)
+    cols = design_columns(rows)
+    # columns nobody fills are left out (a narrower table); "rovers" when mission.n_rovers is a design column
+    show = {"labels": any(r["labels"] for r in rows), "study": any(r["studies"] for r in rows),
+            "factors": any(r["factors"] for r in rows), "rovers": "mission.n_rovers" not in {c["name"] for c in cols},
+            "sols": "mission.duration_sols" not in {c["name"] for c in cols}}
+    return rows, {"owners": sorted(facets["owners"]), "labels": sorted(facets["labels"]), "studies": study_list,
+                  "columns": cols, "show": show}
 
 
 # ---------------------------------------------------------------- provenance
@@ -360,49 +458,10 @@ def param_fields(values: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     return out
 
 
-_STAT_KEYS = ("avg", "std", "min", "max", "ci95_low", "ci95_high", "n")
-
-
-def stat_rows(statistics: dict[str, Any]) -> list[dict[str, Any]]:
-    """Table-10 quantities with mean, 95 % interval, std, range and n; the scalar totals after them."""
-    defs = statistics.get("definitions", {})
-    rows = []
-    for k, v in statistics.items():
-        if isinstance(v, dict) and "avg" in v:
-            rows.append({"name": k, "definition": defs.get(k, ""), **{s: v.get(s) for s in _STAT_KEYS}})
-    for k, v in statistics.items():
-        if not isinstance(v, dict) and k != "definitions":
-            rows.append({"name": k, "definition": defs.get(k, ""), "avg": v, "scalar": True})
-    return rows
-
-
 def partial_rows(partial: dict[str, Any]) -> list[dict[str, Any]]:
     return [{"name": k, "avg": v.get("mean"), "std": v.get("std"), "n": v.get("n"),
              "ci95_low": (v.get("ci95") or [None, None])[0], "ci95_high": (v.get("ci95") or [None, None])[1]}
             for k, v in partial.items()]
-
-
-def metric_rows(metrics: dict[str, Any]) -> list[dict[str, Any]]:
-    """Mission metrics as rows: scalar leaves, and summaries (avg, ci95, ...) as intervals; long series dropped."""
-    rows = []
-
-    def walk(d: dict, prefix: str) -> None:
-        for k, v in d.items():
-            name = f"{prefix}{k}"
-            if k in ("vs_time", "timing_s") or k.endswith("_values"):
-                continue
-            if isinstance(v, dict):
-                if "avg" in v and "n" in v:
-                    rows.append({"name": name, **{s: v.get(s) for s in _STAT_KEYS}})
-                else:
-                    walk(v, name + ".")
-            elif isinstance(v, (int, float, str, bool)) or v is None:
-                if k in ("enabled", "definition"):
-                    continue
-                rows.append({"name": name, "avg": v, "scalar": True})
-
-    walk({k: v for k, v in (metrics or {}).items() if isinstance(v, dict)}, "")
-    return rows
 
 
 def files_of(artifacts_dir: str | os.PathLike, run_id: str) -> list[dict[str, Any]]:
@@ -416,52 +475,84 @@ def files_of(artifacts_dir: str | os.PathLike, run_id: str) -> list[dict[str, An
 
 # ---------------------------------------------------------------- comparison
 
-def _delta(a: Any, b: Any) -> tuple[Any, Any]:
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool) and not isinstance(b, bool):
-        d = b - a
-        rel = (d / abs(a)) if a else None
-        return d, rel
-    return None, None
+# a relative change is shown only against a baseline clearly away from 0: |base| > REL_FLOOR * |value|
+# (else "+184181 %" of a quantity that was ~0); beyond REL_MAX_RATIO the change reads as a ratio
+REL_FLOOR = 1e-3
+REL_MAX_RATIO = 10.0
 
 
-def compare(recs: list[dict]) -> dict[str, Any]:
-    """Side-by-side parameters (differing ones flagged), statistics and metrics with deltas vs the first run."""
+def delta(base: Any, v: Any, unit: str = "-") -> dict[str, Any] | None:
+    """The change of ``v`` against the baseline value ``base``: ``{"abs", "rel", "text", "rel_text", "sign"}``.
+
+    ``abs`` = v - base (in the quantity's unit); ``rel`` = abs / |base| only where that is meaningful
+    (numbers of the same sign, |base| not ~0 against |v|); above a factor REL_MAX_RATIO the relative change
+    is written as a ratio ("×25.3") instead of thousands of per cent. ``None`` when either is not a number."""
+    if not (_num(base) and _num(v)) or not (math.isfinite(base) and math.isfinite(v)):
+        return None
+    d = v - base
+    if abs(d) <= 1e-12 * max(abs(base), abs(v)):
+        d = 0.0 if isinstance(d, float) else d  # rounding noise of the same value (e.g. 4e-16 sol)
+    out: dict[str, Any] = {"abs": d, "rel": None, "sign": (d > 0) - (d < 0),
+                           "text": "±0" if d == 0 else (f"{d:+d}" if isinstance(d, int) else f"{d:+.4g}")
+                           + ("" if unit in ("-", "fraction", "count") else f" {unit}"),
+                           "rel_text": None}
+    if d == 0:
+        out["rel"] = 0.0 if base != 0 else None
+        return out
+    if base != 0 and abs(base) > REL_FLOOR * abs(v) and (base > 0) == (v > 0 or v == 0):
+        rel = d / abs(base)
+        out["rel"] = rel
+        ratio = v / base
+        if ratio >= REL_MAX_RATIO:
+            out["rel_text"] = f"×{ratio:.3g}"
+        elif abs(rel) < 1e-4:
+            out["rel_text"] = "<0.01 %" if rel > 0 else "> -0.01 %"
+        else:
+            out["rel_text"] = f"{100 * rel:+.3g} %"
+    return out
+
+
+def compare(recs: list[dict], baseline: int = 0) -> dict[str, Any]:
+    """Side-by-side parameters (differing ones flagged), every metric section with its unit and the
+    change of each run against ``recs[baseline]``, and the provenance."""
     flats = [flatten(r.get("params") or {}) for r in recs]
     names = [f["name"] for f in _schema()]
+    units = {f["name"]: f.get("unit") or "-" for f in _schema()}
     names += sorted({k for fl in flats for k in fl} - set(names))
     params = []
     for n in names:
         vals = [fl.get(n) for fl in flats]
-        params.append({"name": n, "vals": vals, "differs": any(json.dumps(v) != json.dumps(vals[0]) for v in vals)})
+        params.append({"name": n, "unit": units.get(n, "-"), "vals": vals,
+                       "differs": any(json.dumps(v) != json.dumps(vals[baseline]) for v in vals)})
     params.sort(key=lambda r: not r["differs"])  # differing parameters first
 
-    def table(per_run: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        keys: list[str] = []
-        for d in per_run:
-            keys += [k for k in d if k not in keys]
+    per_run = [metric_sections(r.get("result") or {}) if r.get("status") == "succeeded" else [] for r in recs]
+    sections: list[dict[str, Any]] = []
+    for key, title in SECTIONS:
+        order: list[str] = []
+        info: dict[str, dict] = {}
+        vals: list[dict[str, Any]] = []
+        for secs in per_run:
+            got = {}
+            for sec in secs:
+                if sec["key"] == key:
+                    for row in sec["rows"]:
+                        if row["kind"] in ("interval", "scalar") and _num(row["value"]):
+                            got[row["name"]] = row["value"]
+                            if row["name"] not in info:
+                                order.append(row["name"])
+                                info[row["name"]] = row
+            vals.append(got)
         rows = []
-        for k in keys:
-            vals = [d.get(k) for d in per_run]
-            base = vals[0]
-            cells = []
-            for v in vals:
-                delta, rel = _delta(base, v)
-                cells.append({"value": v, "delta": delta, "rel": rel})
-            rows.append({"name": k, "cells": cells,
-                         "differs": any(c["delta"] not in (None, 0) for c in cells[1:])})
-        return rows
-
-    def stats_of(r: dict) -> dict[str, Any]:
-        res = r.get("result") or {}
-        out = {}
-        for row in stat_rows(res.get("statistics") or {}):
-            out[row["name"]] = row["avg"]
-        return out
-
-    def metrics_of(r: dict) -> dict[str, Any]:
-        res = r.get("result") or {}
-        return {row["name"]: row["avg"] for row in metric_rows(res.get("metrics") or {})
-                if isinstance(row["avg"], (int, float)) and not isinstance(row["avg"], bool)}
+        for name in order:
+            unit = info[name]["unit"]
+            vs = [v.get(name) for v in vals]
+            cells = [{"value": v, "delta": None if i == baseline else delta(vs[baseline], v, unit)}
+                     for i, v in enumerate(vs)]
+            rows.append({"name": name, "label": info[name]["label"], "unit": unit, "cells": cells,
+                         "differs": any(c["delta"] and c["delta"]["abs"] != 0 for c in cells)})
+        if rows:
+            sections.append({"key": key, "title": title, "rows": rows})
 
     def prov_of(r: dict) -> dict[str, Any]:
         p = (r.get("result") or {}).get("provenance") or {}
@@ -473,6 +564,309 @@ def compare(recs: list[dict]) -> dict[str, Any]:
         pkeys += [k for k in p if k not in pkeys]
     prov_rows = [{"name": k, "vals": [p.get(k) for p in provs],
                   "differs": len({json.dumps(p.get(k)) for p in provs}) > 1} for k in pkeys]
-    return {"params": params, "n_differ": sum(p["differs"] for p in params),
-            "statistics": table([stats_of(r) for r in recs]), "metrics": table([metrics_of(r) for r in recs]),
-            "provenance": prov_rows}
+    stats = next((x["rows"] for x in sections if x["key"] == "statistics"), [])
+    return {"params": params, "n_differ": sum(p["differs"] for p in params), "baseline": baseline,
+            "sections": sections, "statistics": stats, "provenance": prov_rows}
+
+
+def compare_csv(recs: list[dict], baseline: int = 0) -> str:
+    """The comparison as CSV: section, quantity, unit, one value column per run (full id), then per other
+    run the change against the baseline: ``delta <id8>`` (absolute, in the unit) and ``rel <id8>``
+    (relative, a fraction; empty where not meaningful, see :func:`delta`). Differing parameters first."""
+    import csv
+    import io
+
+    cmp = compare(recs, baseline)
+    ids = [r["id"] for r in recs]
+    others = [i for i in range(len(recs)) if i != baseline]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["section", "quantity", "unit", *ids, *(f"{h} {ids[i][:8]} - {ids[baseline][:8]}" for i in others
+                                                        for h in ("delta", "rel"))])
+
+    def num(v: Any) -> str:
+        return "" if v is None else (repr(float(v)) if isinstance(v, float) else json.dumps(v) if not isinstance(v, str) else v)
+
+    for p in cmp["params"]:
+        if not p["differs"]:
+            continue
+        ds = [delta(p["vals"][baseline], p["vals"][i], p["unit"]) for i in others]
+        w.writerow(["parameters", p["name"], p["unit"], *(num(v) for v in p["vals"]),
+                    *(x for d in ds for x in ((num(d["abs"]), num(d["rel"])) if d else ("", "")))])
+    for sec in cmp["sections"]:
+        for row in sec["rows"]:
+            ds = [row["cells"][i]["delta"] for i in others]
+            w.writerow([sec["key"], row["name"], row["unit"], *(num(c["value"]) for c in row["cells"]),
+                        *(x for d in ds for x in ((num(d["abs"]), num(d["rel"])) if d else ("", "")))])
+    return buf.getvalue()
+
+
+# ---------------------------------------------------------------- units and intervals (run page, compare, list)
+
+# compound suffixes the suffix rules of sim_core.studies.plots.unit_of do not know (rate "_per_")
+_EXTRA_SUFFIX = (("_bits", "bit"), ("_mb", "MB"), ("_hour", "h"), ("_sol", "sol"), ("_pass", "pass"),
+                 ("_passes", "pass"), ("_km", "km"))
+
+
+def unit_for(name: str) -> str:
+    """Unit of a dotted quantity name (``statistics.distance_km`` -> ``km``) for display.
+
+    The ONE place the dashboard looks units up: today derived from the suffix rules of
+    :func:`sim_core.studies.plots.unit_of` (plus ``_per_`` rates, bits and fractions/counts); switch this
+    function to the metric catalogue (``sim_core.metrics.catalog``) once it is on main.
+    """
+    from sim_core.studies.plots import unit_of
+
+    leaf = name.split(".")[-1].split("[")[0]
+    if "_per_" in leaf:  # rates: energy_generated_wh_per_sol -> Wh/sol, data_per_km_bits -> bit/km
+        num, den = leaf.rsplit("_per_", 1)
+        if "_" in den:  # "<quantity>_per_<den>_<unit>": the unit suffix is at the end
+            den, last = den.split("_", 1)
+            num = "_" + last
+        u_num, u_den = _leaf_unit("_" + num), _leaf_unit("_" + den)
+        if u_num != "-" or u_den != "-":
+            return f"{u_num if u_num != '-' else '1'}/{u_den if u_den != '-' else den}"
+    u = unit_of(name)
+    if u != "-":
+        return u
+    u = _leaf_unit(leaf)
+    if u != "-":
+        return u
+    if "fraction" in leaf or leaf == "overlap":
+        return "fraction"
+    if leaf in ("n", "npix", "rover_steps", "rover_sols") or leaf.startswith("n_") or leaf.endswith(("_count", "_pixels")):
+        return "count"
+    return "-"
+
+
+def _leaf_unit(leaf: str) -> str:
+    from sim_core.studies.plots import unit_of
+
+    u = unit_of(leaf)
+    if u != "-":
+        return u
+    for suf, unit in _EXTRA_SUFFIX:
+        if leaf.endswith(suf):
+            return unit
+    return "-"
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k/n (default 95 %, z = 1.96); always within [0, 1].
+
+    (Wilson 1927; Brown, Cai & DasGupta 2001): centre (k + z²/2)/(n + z²), half-width
+    z·sqrt(k(n-k)/n + z²/4)/(n + z²). n = 0 gives the uninformative [0, 1]."""
+    if n <= 0:
+        return 0.0, 1.0
+    if not 0 <= k <= n:
+        raise ValueError(f"wilson_interval needs 0 <= k <= n (k={k}, n={n})")
+    z2 = z * z
+    centre = (k + z2 / 2) / (n + z2)
+    half = z * math.sqrt(k * (n - k) / n + z2 / 4) / (n + z2)
+    lo, hi = max(0.0, centre - half), min(1.0, centre + half)
+    # exact ends: no rover moved -> 0, all moved -> 1 (rounding must not leave 1e-17 above 0)
+    return (0.0 if k == 0 else lo), (1.0 if k == n else hi)
+
+
+def _num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _finite(v: Any) -> Any:
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def _interval_row(name: str, s: dict[str, Any], unit: str) -> dict[str, Any]:
+    """A summary (avg, std, min, max, ci95_*, n) as a row; bounds clipped to what the quantity can take
+    (fractions within [0, 1], quantities whose every sample is >= 0 and counts not below 0)."""
+    row = {"name": name, "unit": unit, "kind": "interval", "value": _finite(s.get("avg")), "std": _finite(s.get("std")),
+           "min": _finite(s.get("min")), "max": _finite(s.get("max")), "n": s.get("n"),
+           "ci_low": _finite(s.get("ci95_low")), "ci_high": _finite(s.get("ci95_high")), "method": "normal"}
+    if s.get("p95") is not None:
+        row["p95"] = s["p95"]
+    lo_b = 0.0 if (unit in ("fraction", "count") or (_num(row["min"]) and row["min"] >= 0)) else None
+    hi_b = 1.0 if unit == "fraction" else None
+    clipped = False
+    if lo_b is not None and _num(row["ci_low"]) and row["ci_low"] < lo_b:
+        row["ci_low"], clipped = lo_b, True
+    if hi_b is not None and _num(row["ci_high"]) and row["ci_high"] > hi_b:
+        row["ci_high"], clipped = hi_b, True
+    if clipped:
+        row["method"] = "normal, clipped to the quantity's range"
+    if row["n"] == 0 or row["value"] is None:
+        row["kind"] = "empty"
+    return row
+
+
+def _fraction_row(name: str, k: int, n: int, unit: str = "fraction") -> dict[str, Any]:
+    lo, hi = wilson_interval(k, n)
+    return {"name": name, "unit": unit, "kind": "interval", "value": k / n if n else None, "ci_low": lo, "ci_high": hi,
+            "n": n, "k": k, "std": None, "min": None, "max": None, "method": "Wilson"}
+
+
+def _scalar_row(name: str, v: Any, unit: str) -> dict[str, Any]:
+    return {"name": name, "unit": unit if _num(v) else "", "kind": "scalar" if _num(v) else "text", "value": _finite(v)}
+
+
+def _list_row(name: str, vals: list, unit: str) -> dict[str, Any] | None:
+    """Per-rover values without a summary of their own: mean, std, range and n (no raw numbers)."""
+    xs = [float(x) for x in vals if _num(x) and math.isfinite(x)]
+    if not xs:
+        return None
+    m = sum(xs) / len(xs)
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1)) if len(xs) > 1 else None
+    return {"name": name, "unit": unit, "kind": "interval", "value": m, "std": sd, "min": min(xs), "max": max(xs),
+            "n": len(xs), "ci_low": None, "ci_high": None, "method": "per-rover values summarised"}
+
+
+SECTIONS = (("statistics", "Mobility / statistics"), ("coverage", "Coverage"), ("reachability", "Reachability"),
+            ("network", "Network"), ("power", "Power"), ("telemetry", "Telemetry"), ("timing", "Timing"))
+_SECTION_OF = {"coverage": "coverage", "reachability": "reachability", "network": "network", "power": "power",
+               "telemetry": "telemetry", "timing_s": "timing"}
+_SUMMARY_KEYS = {"avg", "n"}
+
+
+def metric_sections(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """The result grouped for the run page: one section per metric family, each with rows
+    ``{name, label, unit, kind: interval|scalar|text|empty, value, ci_low, ci_high, std, min, max, n, method}``,
+    its definition, and the series it omits (time series and by-sol arrays: in result.json)."""
+    res = result or {}
+    stats = res.get("statistics") or {}
+    metrics = res.get("metrics") or {}
+    sec: dict[str, dict[str, Any]] = {k: {"key": k, "title": t, "rows": [], "omitted": [], "definition": ""}
+                                      for k, t in SECTIONS}
+    s = sec["statistics"]
+    n_rovers = next((v.get("n") for v in stats.values() if isinstance(v, dict) and "avg" in v and v.get("n")), None)
+    defs = stats.get("definitions") or {}
+    for k, v in stats.items():
+        if k == "definitions":
+            continue
+        name = f"statistics.{k}"
+        if isinstance(v, dict) and "avg" in v:
+            row = _interval_row(name, v, unit_for(k))
+        elif k.startswith("fraction") and _num(v) and n_rovers:
+            row = _fraction_row(name, round(v * n_rovers), n_rovers)  # a mean of a per-rover 0/1 indicator
+        else:
+            row = _scalar_row(name, v, unit_for(k))
+        row["definition"] = defs.get(k, "")
+        s["rows"].append(row)
+    for k in ("n_rovers", "n_track_samples"):
+        if _num(metrics.get(k)):
+            s["rows"].append(_scalar_row(f"metrics.{k}", metrics[k], "count"))
+
+    for top, v in metrics.items():
+        key = _SECTION_OF.get(top)
+        if key is None or not isinstance(v, dict):
+            continue
+        target = sec[key]
+        if top == "power":
+            _power_rows(v, target)
+        elif top == "reachability":
+            _reach_rows(v, target)
+        else:
+            _walk_rows(v, f"metrics.{top}.", target, v)
+    prov = res.get("provenance") or {}
+    for part, info in (prov.get("finish") or {}).items():
+        if isinstance(info, dict) and _num(info.get("wall_time_s")):
+            sec["timing"]["rows"].append(_scalar_row(f"provenance.finish.{part}.wall_time_s", info["wall_time_s"], "s"))
+    if _num(res.get("wall_time_s")):
+        sec["timing"]["rows"].insert(0, _scalar_row("result.wall_time_s (kernel, all chunks)", res["wall_time_s"], "s"))
+    for r in (r for x in sec.values() for r in x["rows"]):
+        r.setdefault("label", _label(r["name"]))
+    return [x for x in sec.values() if x["rows"] or x["omitted"]]
+
+
+def _label(name: str) -> str:
+    """Display label: the dotted name without its family prefix (``metrics.power.margin_w`` -> ``margin_w``)."""
+    parts = name.split(".")
+    while parts and parts[0] in ("statistics", "metrics", "coverage", "network", "power", "telemetry", "timing_s",
+                                 "reachability"):
+        parts = parts[1:]
+    return ".".join(parts) or name
+
+
+def _walk_rows(d: dict, prefix: str, target: dict, top: dict) -> None:
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if k == "definition":
+            target["definition"] = str(v)
+            continue
+        if k == "enabled":
+            continue
+        if isinstance(v, dict):
+            if _SUMMARY_KEYS <= v.keys():
+                target["rows"].append(_interval_row(name, v, unit_for(k)))
+            elif k in ("vs_time", "series", "by_sol", "cdf"):
+                target["omitted"].append(name)
+            else:
+                _walk_rows(v, name + ".", target, top)
+        elif isinstance(v, list):
+            base = k[:-len("_values")] if k.endswith("_values") else k
+            if isinstance(d.get(base), dict) or _has_summary(top, base):
+                continue  # the summary row of these per-rover values is already there
+            if "per_rover" in prefix:
+                row = _list_row(name, v, unit_for(k))
+                if row:
+                    target["rows"].append(row)
+                    continue
+            target["omitted"].append(name)
+        else:
+            target["rows"].append(_scalar_row(name, v, unit_for(name)))
+
+
+def _has_summary(top: dict, leaf: str) -> bool:
+    """``telemetry.per_rover.X`` (a list) is summarised by ``telemetry.per_rover_summary.X``."""
+    return any(isinstance(v, dict) and isinstance(v.get(leaf), dict) and "avg" in v[leaf]
+               for k, v in top.items() if k.endswith("_summary"))
+
+
+def _power_rows(p: dict, target: dict) -> None:
+    """The negative-margin count, its Wilson interval and the rover-sols it counts go into one row."""
+    n, k = p.get("rover_sols"), p.get("negative_margin_count")
+    rest = {a: b for a, b in p.items() if a not in ("negative_margin_fraction", "negative_margin_count",
+                                                    "negative_margin_ci95_low", "negative_margin_ci95_high")}
+    if _num(n) and _num(k):
+        row = _fraction_row("metrics.power.negative_margin_fraction", int(k), int(n))
+        row["definition"] = f"{int(k)} of {int(n)} complete rover-sols with a negative energy margin"
+        target["rows"].append(row)
+    _walk_rows(rest, "metrics.power.", target, p)
+
+
+def _reach_rows(r: dict, target: dict) -> None:
+    if r.get("definition"):
+        target["definition"] = str(r["definition"])
+    for i, t in enumerate(r.get("targets") or []):
+        if not isinstance(t, dict):
+            continue
+        base = f"metrics.reachability.targets[{i}]"
+        where = f"{t.get('name', f'target_{i}')} ({fmt(t.get('lat_deg'))}°, {fmt(t.get('lon_deg'))}°, r = {fmt(t.get('radius_km'))} km)"
+        if _num(t.get("n_reached")) and _num(t.get("n")):
+            row = _fraction_row(f"{base}.fraction", int(t["n_reached"]), int(t["n"]))
+            row["definition"] = f"{where}: {int(t['n_reached'])} of {int(t['n'])} rovers reached it"
+            target["rows"].append(row)
+        for k in ("first_arrival_sols", "closest_approach_km"):
+            if isinstance(t.get(k), dict) and "avg" in t[k]:
+                row = _interval_row(f"{base}.{k}", t[k], unit_for(k))
+                if k == "first_arrival_sols" and _num(t[k].get("median")):
+                    row["definition"] = f"median {fmt(t[k]['median'])} sol"
+                target["rows"].append(row)
+        if t.get("cdf"):
+            target["omitted"].append(f"{base}.cdf")
+
+
+# the headline numbers: (row name, caption); the first ones present are shown, in this order
+HEADLINES = (("statistics.distance_km", "mean distance", ""), ("statistics.lifetime_sols", "mean lifetime", ""),
+             ("statistics.fraction_of_rovers_that_moved", "rovers that moved", ""),
+             ("metrics.coverage.union_area_km2", "area covered (union)", "footprint union of all rovers"),
+             ("metrics.coverage.region.fraction", "region covered", "of the coverage region's area"),
+             ("metrics.reachability.targets[0].fraction", "reached target 0", ""),
+             ("metrics.power.margin_wh_per_sol", "mean energy margin", ""),
+             ("metrics.power.negative_margin_fraction", "rover-sols short of energy", ""),
+             ("metrics.network.fraction_of_time_connected", "time connected", "swarm graph connected"),
+             ("metrics.telemetry.fraction_returned", "data returned", "of the bits generated"))
+
+
+def headlines(sections: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    rows = {r["name"]: r for s in sections for r in s["rows"]}
+    return [{**rows[n], "caption": c, "note": note} for n, c, note in HEADLINES
+            if n in rows and rows[n]["value"] is not None]

@@ -38,6 +38,9 @@ _env = Environment(loader=FileSystemLoader(HERE / "templates"), autoescape=selec
 _env.filters["fmt"] = data.fmt
 _env.filters["pct"] = lambda x: "—" if x is None else f"{100 * x:+.2f} %"
 _env.filters["tojson_pretty"] = lambda x: json.dumps(x, indent=2, sort_keys=True)
+_env.filters["unit"] = data.unit_text
+_env.filters["q"] = data.fmt_q
+_env.filters["short_ts"] = lambda t: t[5:16] if t else "—"  # "2026-12-16 18:52:51 UTC" -> "12-16 18:52"
 
 
 # ---------------------------------------------------------------- helpers
@@ -97,6 +100,11 @@ def _run(request: Request, run_id: str) -> dict:
     return rec
 
 
+def _can_edit(request: Request, me: str, rec: dict) -> bool:
+    """Archive / delete buttons: the owner or an admin key (the rule of ``require_owner`` on /v1)."""
+    return rec.get("owner") in (None, me) or me in request.app.state.settings.admins
+
+
 def _filters(owner, label, study, status) -> dict[str, str | None]:
     return {"owner": owner or None, "label": label or None, "study": study or None, "status": status or None}
 
@@ -131,24 +139,48 @@ def static(name: str):
 
 # ---------------------------------------------------------------- run list
 
+Sort = Annotated[str | None, Query(max_length=200, pattern=r"^(created|status|owner|n_rovers|distance_km|fraction_moved|p:[\w.\[\]]+)$")]
+Dir = Annotated[str | None, Query(pattern="^(asc|desc)$")]
+Archived = Annotated[str | None, Query(pattern="^(hide|show|only)$")]
+
+
+def _list(request: Request, me: str, f: dict, archived, sort, dir) -> tuple[list[dict], dict, str]:
+    rows, facets = data.list_rows(request.app.state.store, **f, archived=archived, sort=sort,
+                                  desc=None if dir is None else dir == "desc", me=me,
+                                  admins=request.app.state.settings.admins)
+    view = {**f, "archived": archived, "sort": sort, "dir": dir}
+    return rows, facets, "&".join(f"{k}={quote(v)}" for k, v in view.items() if v)
+
+
 @router.get("", response_class=HTMLResponse)
 @router.get("/", response_class=HTMLResponse)
-def run_list(request: Request, owner: Filter = None, label: Filter = None, study: Filter = None, status: Filter = None):
+def run_list(request: Request, owner: Filter = None, label: Filter = None, study: Filter = None, status: Filter = None,
+             archived: Archived = None, sort: Sort = None, dir: Dir = None):
     me = _page_auth(request)
     if isinstance(me, Response):
         return me
     f = _filters(owner, label, study, status)
-    rows, facets = data.list_rows(request.app.state.store, **f)
-    qs = "&".join(f"{k}={quote(v)}" for k, v in f.items() if v)
-    return _render(request, "runs.html", me=me, rows=rows, facets=facets, filters=f, qs=qs)
+    rows, facets, qs = _list(request, me, f, archived, sort, dir)
+    return _render(request, "runs.html", me=me, rows=rows, facets=facets, filters={**f, "archived": archived},
+                   qs=qs, view=_view(f, archived, sort, dir))
 
 
 @router.get("/fragments/runs", response_class=HTMLResponse)
-def run_rows(request: Request, owner: Filter = None, label: Filter = None, study: Filter = None, status: Filter = None):
-    _owner(request)
-    rows, _ = data.list_rows(request.app.state.store, **_filters(owner, label, study, status))
+def run_rows(request: Request, owner: Filter = None, label: Filter = None, study: Filter = None, status: Filter = None,
+             archived: Archived = None, sort: Sort = None, dir: Dir = None):
+    """The whole run table (header too: its design-variable columns follow the listed runs)."""
+    me = _owner(request)
+    f = _filters(owner, label, study, status)
+    rows, facets, _qs = _list(request, me, f, archived, sort, dir)
     active = sum(r["status"] not in TERMINAL for r in rows)
-    return _render(request, "_rows.html", rows=rows, headers={"X-Active-Runs": str(active)})
+    return _render(request, "_runs_table.html", rows=rows, facets=facets, view=_view(f, archived, sort, dir),
+                   headers={"X-Active-Runs": str(active)})
+
+
+def _view(f: dict, archived, sort, dir) -> dict[str, Any]:
+    """Sort state and the query string of the filters (header links keep the filters)."""
+    keep = "&".join(f"{k}={quote(v)}" for k, v in {**f, "archived": archived}.items() if v)
+    return {"sort": sort or "created", "dir": dir, "keep": keep}
 
 
 # ---------------------------------------------------------------- one run
@@ -177,9 +209,9 @@ def _run_context(request: Request, rec: dict) -> dict[str, Any]:
                 continue
             plot_list.append({"name": name, "title": title})
     study_ids = sorted(set(data.studies(st)[1].get(rec["id"], [])) | ({row["study"]} if row["study"] else set()))
+    sections = data.metric_sections(res) if rec["status"] == "succeeded" else []
     return {"rec": rec, "row": row, "studies": study_ids, "params": data.param_fields(rec.get("params")),
-            "stats": data.stat_rows(res.get("statistics") or {}), "metrics": data.metric_rows(res.get("metrics") or {}),
-            "partial": partial, "files": files, "has_map": "map.png" in avail, "plots": plot_list,
+            "sections": sections, "heads": data.headlines(sections), "partial": partial, "files": files, "has_map": "map.png" in avail, "plots": plot_list,
             "prov": data.provenance(st, rec), "error": rec.get("error")}
 
 
@@ -192,7 +224,8 @@ def run_page(request: Request, run_id: str, dedup: int = 0):
         rec = _run(request, run_id)
     except ProblemException as exc:
         return _problem_page(request, exc, me)
-    return _render(request, "run.html", me=me, dedup=bool(dedup), **_run_context(request, rec))
+    return _render(request, "run.html", me=me, dedup=bool(dedup), can_edit=_can_edit(request, me, rec),
+                   **_run_context(request, rec))
 
 
 @router.get("/fragments/runs/{run_id}/status", response_class=HTMLResponse)
@@ -315,22 +348,52 @@ def study_file(request: Request, study_id: str, name: str):
 
 # ---------------------------------------------------------------- compare
 
+def _compared(request: Request, ids: list[str], baseline: str | None) -> tuple[list[dict], int]:
+    """The runs of ``ids`` (comma-separated or repeated) and the index of the baseline among them
+    (``baseline``: a run id or its 8-digit prefix; default the first run)."""
+    wanted = [i.strip() for part in ids for i in part.split(",") if i.strip()]
+    if len(dict.fromkeys(wanted)) < 2:
+        raise ProblemException(422, "select two or more runs to compare", kind="invalid-parameters",
+                               title="Invalid parameters", errors=[{"field": "ids", "message": "at least two run ids"}])
+    recs = [_run(request, i) for i in dict.fromkeys(wanted)]
+    if not baseline:
+        return recs, 0
+    hit = [i for i, r in enumerate(recs) if r["id"] == baseline or (len(baseline) >= 8 and r["id"].startswith(baseline))]
+    if len(hit) != 1:
+        raise ProblemException(422, f"baseline {baseline!r} is not one of the compared runs", kind="invalid-parameters",
+                               title="Invalid parameters", errors=[{"field": "baseline", "message": "one of ids"}])
+    return recs, hit[0]
+
+
+Ids = Annotated[list[str], Query(max_length=20)]
+Baseline = Annotated[str | None, Query(max_length=32, pattern="^[0-9a-f]*$")]
+
+
 @router.get("/compare", response_class=HTMLResponse)
-def compare_page(request: Request, ids: Annotated[list[str], Query(max_length=20)] = []):  # noqa: B006
+def compare_page(request: Request, ids: Ids = [], baseline: Baseline = None):  # noqa: B006
     me = _page_auth(request)
     if isinstance(me, Response):
         return me
-    wanted = [i for part in ids for i in part.split(",") if i.strip()]
     try:
-        if len(wanted) < 2:
-            raise ProblemException(422, "select two or more runs to compare", kind="invalid-parameters",
-                                   title="Invalid parameters", errors=[{"field": "ids", "message": "at least two run ids"}])
-        recs = [_run(request, i.strip()) for i in dict.fromkeys(wanted)]
+        recs, b = _compared(request, ids, baseline)
     except ProblemException as exc:
         return _problem_page(request, exc, me)
     rows = [data.run_row(request.app.state.store, r) for r in recs]
     provs = [data.provenance(request.app.state.store, r) for r in recs]
-    return _render(request, "compare.html", me=me, runs=rows, cmp=data.compare(recs), provs=provs)
+    files = [{f["name"] for f in data.files_of(request.app.state.settings.artifacts_dir, r["id"])} for r in recs]
+    qs = "ids=" + ",".join(r["id"] for r in recs) + f"&baseline={recs[b]['id']}"
+    return _render(request, "compare.html", me=me, runs=rows, cmp=data.compare(recs, b), provs=provs, base=b,
+                   has_map=["map.png" in f for f in files], qs=qs)
+
+
+@router.get("/compare.csv")
+def compare_csv(request: Request, ids: Ids = [], baseline: Baseline = None):  # noqa: B006
+    """The comparison as CSV (quantity, unit, one column per run, changes against the baseline)."""
+    _owner(request)
+    recs, b = _compared(request, ids, baseline)
+    name = f"compare-{recs[b]['id'][:8]}-vs-{len(recs) - 1}.csv"
+    return Response(data.compare_csv(recs, b), media_type="text/csv",
+                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
 
 # ---------------------------------------------------------------- new run / clone

@@ -386,6 +386,24 @@ def unpin_run(request: Request, run_id: RunId, st: StoreDep, settings: SettingsD
     return status_body(request, st, rec, partial=False, caller=owner, admins=settings.admins)
 
 
+# ---- archive (issue 17, dashboard): a flag on the record that hides the run from the default run list
+@router.put("/{run_id}/archive", response_model=RunStatus, summary="Archive a run: hidden from the default run list",
+            responses={**problem_responses(401, 403, 404, 422)})
+def archive_run(request: Request, run_id: RunId, st: StoreDep, settings: SettingsDep, owner: OwnerDep):
+    """Owner or admin; idempotent. The run, its products and its expiry are unchanged."""
+    _owned_record(st, run_id, owner, settings, "archive")
+    st.set_archived(run_id, True)
+    return status_body(request, st, st.get(run_id), partial=False, caller=owner, admins=settings.admins)
+
+
+@router.delete("/{run_id}/archive", response_model=RunStatus, summary="Unarchive a run (listed again)",
+               responses={**problem_responses(401, 403, 404, 422)})
+def unarchive_run(request: Request, run_id: RunId, st: StoreDep, settings: SettingsDep, owner: OwnerDep):
+    _owned_record(st, run_id, owner, settings, "unarchive")
+    st.set_archived(run_id, False)
+    return status_body(request, st, st.get(run_id), partial=False, caller=owner, admins=settings.admins)
+
+
 @router.post("/{run_id}/purge", status_code=204, summary="Delete a run's record and products now (cancels it first)",
              responses={**problem_responses(401, 403, 404, 422)})
 def purge_run(run_id: RunId, st: StoreDep, settings: SettingsDep, owner: OwnerDep):

@@ -141,6 +141,46 @@
     else showProblem(document.getElementById("action-problem"), await problemOf(r));
   }));
 
+  // ---------------------------------------------------------------- archive / delete (owner or admin)
+  // delegated: the run list's rows are replaced by the live refresh
+  document.addEventListener("click", async (ev) => {
+    const arch = ev.target.closest("[data-archive]");
+    const purge = ev.target.closest("[data-purge]");
+    if (!arch && !purge) return;
+    const box = document.getElementById("action-problem") || document.getElementById("refresh-state");
+    let r;
+    if (arch) {
+      const on = arch.dataset.archived !== "true";
+      r = await fetch(API + "/runs/" + arch.dataset.archive + "/archive", { method: on ? "PUT" : "DELETE", headers: headers() });
+    } else {
+      if (!confirm("Delete run " + purge.dataset.short + " with its products? This cannot be undone.")) return;
+      r = await fetch(API + "/runs/" + purge.dataset.purge + "/purge", { method: "POST", headers: headers() });
+    }
+    if (r.status === 401) return toLogin();
+    if (!r.ok) { if (box) showProblem(box, await problemOf(r)); return; }
+    if (purge && purge.dataset.after) location.href = purge.dataset.after;
+    else location.reload();
+  });
+  const expand = document.getElementById("expand-all");
+  if (expand) {
+    expand.addEventListener("click", (ev) => {
+      ev.preventDefault();
+      const all = [...document.querySelectorAll("details.section")];
+      const open = !all.every((d) => d.open);
+      all.forEach((d) => { d.open = open; });
+      expand.textContent = open ? "collapse all" : "expand all";
+    });
+  }
+  // a link to a section opens it
+  function openHash() {
+    const el = location.hash && document.getElementById(location.hash.slice(1));
+    if (el && el.tagName === "DETAILS") el.open = true;
+  }
+  window.addEventListener("hashchange", openHash);
+  openHash();
+  const baseSel = document.getElementById("baseline-select");
+  if (baseSel) baseSel.addEventListener("change", () => baseSel.form.submit());
+
   // ---------------------------------------------------------------- new run / clone form
   const form = document.getElementById("run-form");
   if (!form) return;
