@@ -766,23 +766,31 @@ def metric_sections(result: dict[str, Any]) -> list[dict[str, Any]]:
         else:
             _walk_rows(v, f"metrics.{top}.", target, v)
     prov = res.get("provenance") or {}
+    timing = sec["timing"]["rows"]
+    for r in timing:
+        r["label"] = f"{r['name'].rsplit('.', 1)[-1]} metric"
     for part, info in (prov.get("finish") or {}).items():
         if isinstance(info, dict) and _num(info.get("wall_time_s")):
-            sec["timing"]["rows"].append(_scalar_row(f"provenance.finish.{part}.wall_time_s", info["wall_time_s"], "s"))
+            timing.append({**_scalar_row(f"provenance.finish.{part}.wall_time_s", info["wall_time_s"], "s"),
+                           "label": f"finish: {part}", "definition": f"on {info.get('worker') or 'a worker'}"})
     if _num(res.get("wall_time_s")):
-        sec["timing"]["rows"].insert(0, _scalar_row("result.wall_time_s (kernel, all chunks)", res["wall_time_s"], "s"))
+        timing.insert(0, {**_scalar_row("result.wall_time_s", res["wall_time_s"], "s"), "label": "kernel, all chunks",
+                          "definition": "sum of the chunks' kernel wall times"})
+    sec["timing"]["definition"] = "wall-clock times [s] of the parts of the run (elapsed time: see Provenance)"
     for r in (r for x in sec.values() for r in x["rows"]):
         r.setdefault("label", _label(r["name"]))
     return [x for x in sec.values() if x["rows"] or x["omitted"]]
 
 
 def _label(name: str) -> str:
-    """Display label: the dotted name without its family prefix (``metrics.power.margin_w`` -> ``margin_w``)."""
+    """Display label: the dotted name without ``statistics.`` / ``metrics.<family>.`` (``metrics.power.margin_w``
+    -> ``margin_w``); the full name stays in the row's ``name`` (tooltip, CSV)."""
     parts = name.split(".")
-    while parts and parts[0] in ("statistics", "metrics", "coverage", "network", "power", "telemetry", "timing_s",
-                                 "reachability"):
-        parts = parts[1:]
-    return ".".join(parts) or name
+    if parts[0] == "statistics" and len(parts) > 1:
+        return ".".join(parts[1:])
+    if parts[0] == "metrics" and len(parts) > 2:
+        return ".".join(parts[2:])
+    return name
 
 
 def _walk_rows(d: dict, prefix: str, target: dict, top: dict) -> None:
@@ -801,7 +809,7 @@ def _walk_rows(d: dict, prefix: str, target: dict, top: dict) -> None:
             else:
                 _walk_rows(v, name + ".", target, top)
         elif isinstance(v, list):
-            base = k[:-len("_values")] if k.endswith("_values") else k
+            base = k.removesuffix("_values")
             if isinstance(d.get(base), dict) or _has_summary(top, base):
                 continue  # the summary row of these per-rover values is already there
             if "per_rover" in prefix:
