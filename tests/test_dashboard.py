@@ -5,9 +5,16 @@ The browser tests against the live app are in test_dashboard_browser.py.
 
 from __future__ import annotations
 
-import pytest
+import csv
+import io
+import json
+import re
+import uuid
 
+import pytest
 from conftest import _cleanup, make_client
+
+from service.dashboard import data
 
 KEYS = "alice:alice-key-1,bob:bob-key-2"
 SMALL = {"mission": {"n_rovers": 2, "duration_sols": 0.2}}
@@ -101,15 +108,6 @@ def test_study_filter_lists_the_runs_of_a_study(teams):
 
 # ---------------------------------------------------------------- run page, compare, run list (issue 17)
 
-import csv  # noqa: E402 - the section's own imports
-import io  # noqa: E402
-import json  # noqa: E402
-import re  # noqa: E402
-import uuid  # noqa: E402
-
-from service.dashboard import data  # noqa: E402
-
-
 def test_wilson_interval_matches_published_values():
     # Newcombe (1998), Stat. Med. 17:857, table I, method 3 (Wilson score, no continuity correction)
     for (k, n), (lo, hi) in {(81, 263): (0.2553, 0.3662), (15, 148): (0.0624, 0.1605),
@@ -191,21 +189,21 @@ def test_run_page_headlines_sections_units_and_bounded_intervals(teams):
     heads = html[html.index('id="headlines"'):html.index('id="toc"')]
     assert "mean distance" in heads and "<b>10</b>" in heads and ">km<" in heads and "25 %" in heads
     # the fraction of rovers that moved: Wilson from 1 of 4, not a value in the n column
-    row = re.search(r'<tr data-metric="statistics.fraction_of_rovers_that_moved".*?</tr>', html, re.S).group(0)
+    row = re.search(r'<tr data-metric="statistics.fraction_of_rovers_that_moved".*?</tr>', html, re.DOTALL).group(0)
     lo, hi = data.wilson_interval(1, 4)
     assert 'data-ci="wilson"' in row and f"[{data.fmt(lo)}, {data.fmt(hi)}]" in row and "1/4" in row
     # a scalar is a value with its unit
-    tot = re.search(r'<tr data-metric="statistics.total_distance_km".*?</tr>', html, re.S).group(0)
+    tot = re.search(r'<tr data-metric="statistics.total_distance_km".*?</tr>', html, re.DOTALL).group(0)
     assert "<b>40</b>" in tot and ">km<" in tot and 'data-kind="scalar"' in tot
     # no negative bound for a distance (every sample >= 0) nor for a fraction
     for name in ("statistics.distance_km", "statistics.moving_fraction", "metrics.power.negative_margin_fraction"):
-        r = re.search(rf'<tr data-metric="{re.escape(name)}".*?</tr>', html, re.S).group(0)
+        r = re.search(rf'<tr data-metric="{re.escape(name)}".*?</tr>', html, re.DOTALL).group(0)
         ci = re.search(r'class="num ci"[^>]*>\[([^,]+), ([^\]]+)\]', r)
         assert ci and float(ci.group(1)) >= 0 and float(ci.group(2)) <= (1 if "fraction" in name else 1e9), (name, r)
-    neg = re.search(r'<tr data-metric="metrics.power.negative_margin_fraction".*?</tr>', html, re.S).group(0)
+    neg = re.search(r'<tr data-metric="metrics.power.negative_margin_fraction".*?</tr>', html, re.DOTALL).group(0)
     assert f"[0, {data.fmt(data.wilson_interval(0, 8)[1])}]" in neg and "0/8" in neg
     # per-rover lists summarised, by-sol series not dumped (named, with the JSON download)
-    pr = re.search(r'<tr data-metric="metrics.power.per_rover.min_margin_wh".*?</tr>', html, re.S).group(0)
+    pr = re.search(r'<tr data-metric="metrics.power.per_rover.min_margin_wh".*?</tr>', html, re.DOTALL).group(0)
     assert "<b>25</b>" in pr and "10 – 40" in pr and "[10.0, 20.0" not in html
     assert "metrics.power.by_sol" in html and f"/ui/runs/{rid}/result.json" in html
     assert html.count('data-metric="metrics.power.negative_margin_ci95_low"') == 0  # folded into the Wilson row
@@ -225,12 +223,12 @@ def test_compare_baseline_deltas_and_csv(teams):
     assert page.status_code == 200
     html = page.text
     assert re.search(rf'<option value="{b}" selected>', html)
-    row = re.search(r'<tr data-stat="statistics.distance_km".*?</tr>', html, re.S).group(0)
+    row = re.search(r'<tr data-stat="statistics.distance_km".*?</tr>', html, re.DOTALL).group(0)
     assert "Δ -20 km" in row and "(-66.7 %)" in row  # a against b
     assert "Δ -30 km" in row and "(-100 %)" in row
     # against a baseline ~0 (c: 1e-7 km) a relative change means nothing: the difference in km only
     row = re.search(r'<tr data-stat="statistics.distance_km".*?</tr>',
-                    teams.get("/ui/compare", params={"ids": f"{a},{b},{c}", "baseline": c}).text, re.S).group(0)
+                    teams.get("/ui/compare", params={"ids": f"{a},{b},{c}", "baseline": c}).text, re.DOTALL).group(0)
     assert "Δ +10 km</span></div>" in row and "Δ +30 km</span></div>" in row and "%" not in row
     assert html.count('class="plot" src="/ui/runs/') == 0 and html.count("no map (succeeded)") == 3  # no map files here
     assert teams.get("/ui/compare", params={"ids": f"{a},{b}", "baseline": "0" * 8}).status_code == 422
@@ -279,7 +277,7 @@ def test_run_list_sorts_and_shows_design_and_metric_columns(teams):
     assert teams.get("/ui/fragments/runs", params={"sort": "bogus"}).status_code == 422
     page = teams.get("/ui", params={"sort": "distance_km"}).text
     assert 'aria-sort="descending"' in page and "sort=distance_km&amp;dir=asc" in page  # a second click reverses
-    row = re.search(rf'<tr data-run="{ids[1]}".*?</tr>', page, re.S).group(0)
+    row = re.search(rf'<tr data-run="{ids[1]}".*?</tr>', page, re.DOTALL).group(0)
     assert 'data-col="distance_km">50<' in row and "100 %" in row  # key-metric columns
 
 
@@ -312,8 +310,8 @@ def test_archive_is_owner_only_and_hides_the_run(api_settings):
         only = c.get("/ui/fragments/runs", params={"archived": "only"}).text
         assert 'data-archived="true"' in only and "unarchive" in only
         # buttons only on the runs alice may change
-        assert re.search(rf'<tr data-run="{mine}".*?data-purge="{mine}"', only, re.S)
-        bob_row = re.search(rf'<tr data-run="{bobs}".*?</tr>', only, re.S).group(0)
+        assert re.search(rf'<tr data-run="{mine}".*?data-purge="{mine}"', only, re.DOTALL)
+        bob_row = re.search(rf'<tr data-run="{bobs}".*?</tr>', only, re.DOTALL).group(0)
         assert "data-purge=" not in bob_row and "data-archive=" not in bob_row
         assert c.delete(f"/v1/runs/{mine}/archive", headers=alice).status_code == 200 and not st.archived(mine)
         assert _order(c.get("/ui/fragments/runs").text, [mine, bobs]) == [mine]

@@ -182,7 +182,8 @@ def test_run_page_shows_map_plots_and_provenance(live_app, browser):
     assert {p.get_attribute("id") for p in browser.find_elements(By.CSS_SELECTOR, "#plots img")} >= {
         "plot-distributions", "plot-coverage", "plot-coverage_map"}
     stats = browser.find_element(By.ID, "statistics").text
-    assert "distance_km" in stats and "95 % CI" in stats
+    assert "distance_km" in stats and "95 % interval" in stats and "km" in stats
+    browser.find_element(By.CSS_SELECTOR, "#provenance > summary").click()  # a closed section: open it
     prov = browser.find_element(By.ID, "provenance").text
     assert "terrain sha256" in prov and "@localhost" in prov and "seed" in prov  # worker host names are shown
     links = {a.text for a in browser.find_elements(By.CSS_SELECTOR, "#downloads a")}

@@ -788,8 +788,8 @@ def _label(name: str) -> str:
     parts = name.split(".")
     if parts[0] == "statistics" and len(parts) > 1:
         return ".".join(parts[1:])
-    if parts[0] == "metrics" and len(parts) > 2:
-        return ".".join(parts[2:])
+    if parts[0] == "metrics" and len(parts) > 1:
+        return ".".join(parts[2:] if len(parts) > 2 else parts[1:])
     return name
 
 

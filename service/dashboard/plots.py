@@ -91,9 +91,17 @@ def _coverage_map(_st: RunStore, rec: dict, d: Path) -> bytes | None:
     lat, lon = lat[ok], np.mod(lon[ok], 360.0)
     if lat.size == 0:
         return None
+    # tracks across the 0/360 meridian: plot in [-180, 180) where that is the narrower span (else the
+    # axis covers the whole planet and the tracks shrink to a strip)
+    lon180 = np.mod(lon + 180.0, 360.0) - 180.0
+    lo_min, lo_max = -180.0, 180.0
+    if np.ptp(lon180) < np.ptp(lon):
+        lon = lon180
+    else:
+        lo_min, lo_max = 0.0, 360.0
     pad = 2.0
     la0, la1 = max(-90, np.floor(lat.min() - pad)), min(90, np.ceil(lat.max() + pad))
-    lo0, lo1 = max(0, np.floor(lon.min() - pad)), min(360, np.ceil(lon.max() + pad))
+    lo0, lo1 = max(lo_min, np.floor(lon.min() - pad)), min(lo_max, np.ceil(lon.max() + pad))
     step = max(0.05, min(1.0, (la1 - la0) / 60, (lo1 - lo0) / 120))
     h, xe, ye = np.histogram2d(lon, lat, bins=[np.arange(lo0, lo1 + step, step), np.arange(la0, la1 + step, step)])
     fig = _fig()
