@@ -82,7 +82,7 @@ def test_run_page_headlines_sections_and_wilson_intervals(live_app, browser):  #
     for r in browser.find_elements(By.CSS_SELECTOR, "table.metrics td.ci"):
         text = r.text.split(" Wilson")[0]
         if text.startswith("["):
-            lo, hi = (float(x) for x in text.strip("[]").split(","))
+            lo, hi = (float(x.replace("\u2009", "")) for x in text.strip("[]").split(","))  # thin-space thousands
             assert lo >= 0 or "margin" in r.find_element(By.XPATH, "..").get_attribute("data-metric"), text
             if "fraction" in r.find_element(By.XPATH, "..").get_attribute("data-metric"):
                 assert 0 <= lo <= hi <= 1, text

@@ -59,6 +59,16 @@ def unit_text(u: str | None) -> str:
     return "1" if u == "-" else u
 
 
+def fmt_n(v: Any, digits: int = 4) -> str:
+    """A number in a metric table: like :func:`fmt`, but 1e4 <= |v| < 1e9 as digits with thin-space
+    thousands separators (10 432, not 1.043e+04)."""
+    if isinstance(v, float) and math.isfinite(v) and 1e4 <= abs(v) < 1e9:
+        return f"{v:,.0f}".replace(",", "\u2009")
+    if isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 1e4:
+        return f"{v:,d}".replace(",", "\u2009")
+    return fmt(v, digits)
+
+
 def fmt_q(v: Any, unit: str = "-", digits: int = 3) -> str:
     """A headline number: fractions as per cent, large values with thousands separators, else :func:`fmt`."""
     if not _num(v) or not math.isfinite(v):

@@ -95,7 +95,7 @@ def _coverage_map(_st: RunStore, rec: dict, d: Path) -> bytes | None:
     # axis covers the whole planet and the tracks shrink to a strip)
     lon180 = np.mod(lon + 180.0, 360.0) - 180.0
     lo_min, lo_max = -180.0, 180.0
-    if np.ptp(lon180) < np.ptp(lon):
+    if np.ptp(lon180) < np.ptp(lon) - 10.0:  # clearly narrower (a global run keeps 0..360, as map.png)
         lon = lon180
     else:
         lo_min, lo_max = 0.0, 360.0

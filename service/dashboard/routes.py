@@ -40,6 +40,7 @@ _env.filters["pct"] = lambda x: "—" if x is None else f"{100 * x:+.2f} %"
 _env.filters["tojson_pretty"] = lambda x: json.dumps(x, indent=2, sort_keys=True)
 _env.filters["unit"] = data.unit_text
 _env.filters["q"] = data.fmt_q
+_env.filters["n"] = data.fmt_n
 _env.filters["short_ts"] = lambda t: t[5:16] if t else "—"  # "2026-12-16 18:52:51 UTC" -> "12-16 18:52"
 
 
