@@ -147,7 +147,7 @@ def test_run_list_sorts_archives_and_deletes(live_app, browser):  # noqa: F811
                 if r.get_attribute("data-run") in ids.values()]
 
     def dist(run_id: str) -> float:
-        return float(browser.find_element(By.CSS_SELECTOR, f'tr[data-run="{run_id}"] td[data-col="distance_km"]').text)
+        return float(browser.find_element(By.CSS_SELECTOR, f'tr[data-run="{run_id}"] td[data-col="distance_km"]').text.replace("\u2009", ""))
 
     wait(browser, lambda d: len(mine()) == 3, what="the three runs")
     heads = [th.text for th in browser.find_elements(By.CSS_SELECTOR, "#runs thead th")]

@@ -503,7 +503,7 @@ def delta(base: Any, v: Any, unit: str = "-") -> dict[str, Any] | None:
     if abs(d) <= 1e-12 * max(abs(base), abs(v)):
         d = 0.0 if isinstance(d, float) else d  # rounding noise of the same value (e.g. 4e-16 sol)
     out: dict[str, Any] = {"abs": d, "rel": None, "sign": (d > 0) - (d < 0),
-                           "text": "±0" if d == 0 else (f"{d:+d}" if isinstance(d, int) else f"{d:+.4g}")
+                           "text": "±0" if d == 0 else ("+" if d > 0 else "-") + fmt_n(abs(d))
                            + ("" if unit in ("-", "fraction", "count") else f" {unit}"),
                            "rel_text": None}
     if d == 0:
