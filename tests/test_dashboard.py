@@ -321,3 +321,19 @@ def test_archive_is_owner_only_and_hides_the_run(api_settings):
         assert st.get(mine)["result"]["statistics"]["distance_km"]["avg"] == 1.0  # archiving changes nothing else
         assert json.loads(c.get(f"/ui/runs/{mine}/result.json").text)["id"] == mine
     _cleanup(s["redis_url"], s["key_prefix"], s["queue"])
+
+
+def test_partial_statistics_of_a_running_run_have_units_and_no_negative_bound(teams):
+    from service._sim_adapter import PARTIAL_QUANTITIES
+
+    teams.cookies.set("tw_api_key", "alice-key-1")
+    rid = teams.post("/v1/runs", json={**SMALL, "seed": 5}, headers={"X-API-Key": "alice-key-1"}).json()["id"]
+    st = teams.app.state.store
+    # one chunk finished: (n, mean, M2) per quantity as a worker stores it; a wide spread over 2 rovers
+    # puts the normal interval's lower end below 0
+    st.put_summary(rid, 0, {q: [2, 1.0, 8.0] for q in PARTIAL_QUANTITIES})
+    frag = teams.get(f"/ui/fragments/runs/{rid}/status").text
+    row = re.search(r'<tr data-metric="distance_km".*?</tr>', frag, re.DOTALL).group(0)
+    assert ">km<" in row and "<b>1</b>" in row
+    assert re.search(r'class="num ci"[^>]*>\[0, ', row), row  # clipped at 0: a distance is never negative
+    assert ">m/s<" in re.search(r'<tr data-metric="max_speed_ms".*?</tr>', frag, re.DOTALL).group(0)

@@ -24,7 +24,8 @@ from ..store import RunStore
 
 __all__ = ["flatten", "labels_of", "study_of", "run_row", "list_rows", "provenance", "param_fields",
            "files_of", "compare", "compare_csv", "delta", "fmt", "server_commit", "studies", "run_factors",
-           "study_view", "unit_for", "wilson_interval", "metric_sections", "headlines", "sort_rows", "design_columns"]
+           "study_view", "unit_for", "unit_text", "wilson_interval", "metric_sections", "headlines", "sort_rows",
+           "design_columns", "fmt_n", "fmt_q", "is_archived", "partial_rows"]
 
 NOT_RECORDED = None  # rendered as "not recorded"
 
@@ -469,9 +470,16 @@ def param_fields(values: dict[str, Any] | None = None) -> list[dict[str, Any]]:
 
 
 def partial_rows(partial: dict[str, Any]) -> list[dict[str, Any]]:
-    return [{"name": k, "avg": v.get("mean"), "std": v.get("std"), "n": v.get("n"),
-             "ci95_low": (v.get("ci95") or [None, None])[0], "ci95_high": (v.get("ci95") or [None, None])[1]}
-            for k, v in partial.items()]
+    """Statistics of the chunks finished so far, as metric rows with units; the partial quantities
+    (distance, lifetime, speeds) are >= 0 by definition, so their lower bounds are clipped at 0."""
+    rows = []
+    for k, v in partial.items():
+        ci = v.get("ci95") or [None, None]
+        rows.append(_interval_row(k, {"avg": v.get("mean"), "std": v.get("std"), "n": v.get("n"), "min": 0.0,
+                                      "ci95_low": ci[0], "ci95_high": ci[1]}, unit_for(k)))
+        rows[-1]["min"] = None  # not known until the run ends (0 above only marks the quantity as >= 0)
+        rows[-1]["label"] = k
+    return rows
 
 
 def files_of(artifacts_dir: str | os.PathLike, run_id: str) -> list[dict[str, Any]]:
