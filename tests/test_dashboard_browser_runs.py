@@ -12,7 +12,16 @@ import time
 import httpx
 import pytest
 from test_dashboard_browser import (  # noqa: F401 - fixtures
-    KEYS, SHOTS, browser, live_app, login, shot, submit, wait, wait_done)
+    KEYS,
+    SHOTS,
+    browser,
+    live_app,
+    login,
+    shot,
+    submit,
+    wait,
+    wait_done,
+)
 
 pytestmark = pytest.mark.timeout(240)
 

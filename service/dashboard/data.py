@@ -219,7 +219,6 @@ def run_factors(st: RunStore, limit: int = 50) -> dict[str, dict[str, Any]]:
 def study_view(st: RunStore, study_id: str) -> dict[str, Any] | None:
     """Everything the study page shows: record, factors with units, case table, progress, analysis."""
     from sim_core.studies.analysis import table_rows
-    from sim_core.studies.plots import unit_of
 
     from ..studies import StudyStore, build_outcomes, spec_and_design, status_text
 
@@ -235,6 +234,7 @@ def study_view(st: RunStore, study_id: str) -> dict[str, Any] | None:
     rows = table_rows(spec, design, build_outcomes(ss, study_id, len(design)))
     n = rec["n_cases"]
     ended = counts.get("succeeded", 0) + counts.get("failed", 0)
+    unit_of = unit_for  # the dashboard's one unit lookup
     factors = [{"name": f.name, "unit": unit_of(f.name), "kind": f.kind,
                 "spread": (list(f.levels) if f.levels is not None else list(f.range) if f.range is not None
                            else f.distribution.to_dict())} for f in spec.factors]
@@ -635,6 +635,9 @@ def unit_for(name: str) -> str:
     """
     from sim_core.studies.plots import unit_of
 
+    pu = _param_units()
+    if name in pu:  # a parameter: the schema's unit
+        return pu[name]
     leaf = name.split(".")[-1].split("[")[0]
     if "_per_" in leaf:  # rates: energy_generated_wh_per_sol -> Wh/sol, data_per_km_bits -> bit/km
         num, den = leaf.rsplit("_per_", 1)
@@ -655,6 +658,11 @@ def unit_for(name: str) -> str:
     if leaf in ("n", "npix", "rover_steps", "rover_sols") or leaf.startswith("n_") or leaf.endswith(("_count", "_pixels")):
         return "count"
     return "-"
+
+
+@functools.lru_cache(maxsize=1)
+def _param_units() -> dict[str, str]:
+    return {f["name"]: f.get("unit") or "-" for f in _schema()}
 
 
 def _leaf_unit(leaf: str) -> str:
