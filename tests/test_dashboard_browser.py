@@ -177,6 +177,7 @@ def test_run_page_shows_map_plots_and_provenance(live_app, browser):
     wait(browser, lambda d: d.execute_script("const i = arguments[0]; return i.complete && i.naturalWidth > 200", img),
          what="map loaded")
     for p in browser.find_elements(By.CSS_SELECTOR, "#plots img"):
+        browser.execute_script("arguments[0].scrollIntoView()", p)  # loading=lazy: below the fold they wait
         wait(browser, lambda d, p=p: d.execute_script("return arguments[0].complete && arguments[0].naturalWidth > 0", p),
              what=f"plot {p.get_attribute('id')}")
     assert {p.get_attribute("id") for p in browser.find_elements(By.CSS_SELECTOR, "#plots img")} >= {
