@@ -337,3 +337,19 @@ def test_partial_statistics_of_a_running_run_have_units_and_no_negative_bound(te
     assert ">km<" in row and "<b>1</b>" in row
     assert re.search(r'class="num ci"[^>]*>\[0, ', row), row  # clipped at 0: a distance is never negative
     assert ">m/s<" in re.search(r'<tr data-metric="max_speed_ms".*?</tr>', frag, re.DOTALL).group(0)
+
+
+def test_many_differing_parameters_stay_within_four_columns(teams):
+    st = teams.app.state.store
+    p = [{"rover": {"radius_m": r, "mass_kg": m, "drag_coefficient": cd}, "mission": {"n_rovers": 4},
+          "numerics": {"dt_s": dt}, "guidance": {"day_end_h": h}, "seed": 3}
+         for r, m, cd, dt, h in ((2.5, 20.0, 1.3, 2.0, 18.0), (3.0, 25.0, 1.1, 5.0, 17.0))]
+    ids = [_succeeded(st, "alice", q, _result(5.0, 1.0, 4)) for q in p]
+    teams.cookies.set("tw_api_key", "alice-key-1")
+    frag = teams.get("/ui/fragments/runs").text
+    # schema order; the fifth differing parameter goes into the tags of "other differences"
+    assert re.findall(r'data-sort="p:([\w.]+)"', frag) == ["rover.mass_kg", "rover.radius_m", "rover.drag_coefficient",
+                                                          "numerics.dt_s"]
+    assert "other differences" in frag
+    row = re.search(rf'<tr data-run="{ids[1]}".*?</tr>', frag, re.DOTALL).group(0)
+    assert '<span class="factor" title="guidance.day_end_h">day_end_h=17</span>' in row
