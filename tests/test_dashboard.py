@@ -339,7 +339,7 @@ def test_partial_statistics_of_a_running_run_have_units_and_no_negative_bound(te
     assert ">m/s<" in re.search(r'<tr data-metric="max_speed_ms".*?</tr>', frag, re.DOTALL).group(0)
 
 
-def test_many_differing_parameters_stay_within_four_columns(teams):
+def test_many_differing_parameters_stay_within_three_columns(teams):
     st = teams.app.state.store
     p = [{"rover": {"radius_m": r, "mass_kg": m, "drag_coefficient": cd}, "mission": {"n_rovers": 4},
           "numerics": {"dt_s": dt}, "guidance": {"day_end_h": h}, "seed": 3}
@@ -347,9 +347,8 @@ def test_many_differing_parameters_stay_within_four_columns(teams):
     ids = [_succeeded(st, "alice", q, _result(5.0, 1.0, 4)) for q in p]
     teams.cookies.set("tw_api_key", "alice-key-1")
     frag = teams.get("/ui/fragments/runs").text
-    # schema order; the fifth differing parameter goes into the tags of "other differences"
-    assert re.findall(r'data-sort="p:([\w.]+)"', frag) == ["rover.mass_kg", "rover.radius_m", "rover.drag_coefficient",
-                                                          "numerics.dt_s"]
-    assert "other differences" in frag
+    # schema order, three columns; the further differing parameters go into the "more" cell
+    assert re.findall(r'data-sort="p:([\w.]+)"', frag) == ["rover.mass_kg", "rover.radius_m", "rover.drag_coefficient"]
     row = re.search(rf'<tr data-run="{ids[1]}".*?</tr>', frag, re.DOTALL).group(0)
-    assert '<span class="factor" title="guidance.day_end_h">day_end_h=17</span>' in row
+    # the fourth and fifth (numerics.dt_s, guidance.day_end_h) in the compact "more" cell, all in its tooltip
+    assert 'title="numerics.dt_s = 5; guidance.day_end_h = 17">dt_s=5 +1</span>' in row

@@ -247,7 +247,7 @@ def study_view(st: RunStore, study_id: str) -> dict[str, Any] | None:
             "created": ts(rec.get("created_at")), "finished": ts(rec.get("finished_at"))}
 
 
-MAX_DESIGN_COLUMNS = 4
+MAX_DESIGN_COLUMNS = 3
 KEY_METRICS = (("distance_km", "mean distance", "km"), ("fraction_moved", "moved", "fraction"))
 SORTS = ("created", "status", "owner", "n_rovers", "distance_km", "fraction_moved")
 _STATUS_ORDER = {"running": 0, "queued": 1, "failed": 2, "canceled": 3, "succeeded": 4}
@@ -273,7 +273,7 @@ def design_columns(rows: list[dict], max_cols: int = 8) -> list[dict[str, str]]:
     cols = []
     for k in keys:
         if len({json.dumps(fl.get(k), sort_keys=True) for fl in flats}) > 1:
-            cols.append({"name": k, "label": k.split(".", 1)[-1], "unit": units.get(k, "-")})
+            cols.append({"name": k, "label": k.rsplit(".", 1)[-1], "unit": units.get(k, "-")})  # full name: title
     return cols[:max_cols]
 
 
@@ -341,14 +341,13 @@ def list_rows(st: RunStore, *, owner: str | None = None, label: str | None = Non
                      "can_edit": me is not None and (rec.get("owner") in (None, me) or me in admins)})
     rows = sort_rows(rows, sort, desc)
     # study factors first, then schema order; beyond MAX_DESIGN_COLUMNS the differences are tags in one
-    # "other differences" cell (the table stays within the window)
+    # "other differences" cell (the table stays within a 1400 px window)
     factor_names = {k for r in rows for k in r["factors"]}
     every = sorted(design_columns(rows, max_cols=10**6), key=lambda c: c["name"] not in factor_names)
     cols, extra = every[:MAX_DESIGN_COLUMNS], every[MAX_DESIGN_COLUMNS:]
-    # columns nobody fills are left out (a narrower table); "rovers" when mission.n_rovers is a design column
+    # columns nobody fills are left out (a narrower table)
     show = {"labels": any(r["labels"] for r in rows), "study": any(r["studies"] for r in rows),
-            "factors": any(r["factors"] for r in rows), "rovers": "mission.n_rovers" not in {c["name"] for c in cols},
-            "sols": "mission.duration_sols" not in {c["name"] for c in cols}}
+            "factors": any(r["factors"] for r in rows)}
     return rows, {"owners": sorted(facets["owners"]), "labels": sorted(facets["labels"]), "studies": study_list,
                   "columns": cols, "extra_columns": extra, "show": show}
 
