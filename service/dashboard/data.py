@@ -3,7 +3,13 @@
 Everything is read from the run records the API already keeps (``service.store``): the
 dashboard adds no state of its own. Fields that later service changes may add to a record
 (``labels``, ``study_id``) or to a result's provenance (``code_commit``, ``climate_sha256``,
-``workers`` ...) are shown when present and marked "not recorded" otherwise.
+``workers`` ...) are shown when present and marked "not recorded" otherwise (the one exception:
+the ``archived`` flag, set by ``PUT /v1/runs/{id}/archive``).
+
+Units: every quantity's unit comes from :func:`unit_for` (today suffix rules; to be switched to the
+metric catalogue). Intervals: fractions of a count (rovers that moved, rover-sols short of energy,
+rovers reaching a target) get a Wilson score interval (:func:`wilson_interval`); other intervals are the
+results' normal ones, clipped to the range the quantity can take.
 """
 
 from __future__ import annotations
@@ -657,7 +663,7 @@ def unit_for(name: str) -> str:
     u = _leaf_unit(leaf)
     if u != "-":
         return u
-    if "fraction" in leaf or leaf == "overlap":
+    if "fraction" in leaf:  # (coverage.overlap is a ratio >= 1, not a fraction)
         return "fraction"
     if leaf in ("n", "npix", "rover_steps", "rover_sols") or leaf.startswith("n_") or leaf.endswith(("_count", "_pixels")):
         return "count"
