@@ -204,3 +204,27 @@ def test_run_list_sorts_archives_and_deletes(live_app, browser):  # noqa: F811
     wait(browser, lambda d: ids["b"] not in mine() and len(mine()) == 2, what="deleted")
     assert httpx.get(f"{live_app}/v1/runs/{ids['b']}", headers={"X-API-Key": KEYS["alice"]}).status_code == 404
     shot(browser, "25-run-list-after-delete")
+
+
+def test_run_page_archive_button_and_read_only_viewer(live_app, browser):  # noqa: F811
+    from selenium.webdriver.common.by import By
+
+    ids = _runs(live_app)
+    browser.get(f"{live_app}/ui/runs/{ids['a']}")
+    btn = wait(browser, lambda d: d.find_element(By.ID, "archive-btn"), what="archive button")
+    assert btn.text == "Archive"
+    btn.click()
+    wait(browser, lambda d: d.find_elements(By.ID, "archived-badge"), what="archived badge")
+    assert browser.find_element(By.ID, "archive-btn").text == "Unarchive"
+    browser.find_element(By.ID, "archive-btn").click()
+    wait(browser, lambda d: not d.find_elements(By.ID, "archived-badge"), what="unarchived")
+    # bob reads alice's run: no archive / delete buttons (and the API would answer 403)
+    browser.execute_script(f"document.cookie = 'tw_api_key={KEYS['bob']}; path=/; SameSite=Strict'")
+    browser.get(f"{live_app}/ui/runs/{ids['a']}")
+    wait(browser, lambda d: "bob" in d.find_element(By.ID, "whoami").text, what="signed in as bob")
+    assert not browser.find_elements(By.ID, "archive-btn") and not browser.find_elements(By.ID, "purge-btn")
+    assert browser.find_element(By.ID, "clone-link").is_displayed()  # reading and cloning stay open
+    shot(browser, "26-run-page-read-only")
+    r = httpx.post(f"{live_app}/v1/runs/{ids['a']}/purge", headers={"X-API-Key": KEYS["bob"]}, timeout=30)
+    assert r.status_code == 403 and r.json()["title"] == "Not the owner"
+    browser.execute_script(f"document.cookie = 'tw_api_key={KEYS['alice']}; path=/; SameSite=Strict'")
