@@ -256,6 +256,13 @@ def test_compare_baseline_deltas_and_csv(teams):
     assert by["statistics.fraction_of_rovers_that_moved"]["unit"] == "fraction"
     assert "rover.mass_kg" not in by  # equal parameters are not repeated
     assert teams.get("/ui/compare.csv", params={"ids": a}).status_code == 422
+    # a run without a result yet compares too: empty cells, no deltas, no map
+    q = teams.post("/v1/runs", json={**SMALL, "seed": 77}, headers={"X-API-Key": "alice-key-1"}).json()["id"]
+    mixed = teams.get("/ui/compare", params={"ids": f"{a},{q}"})
+    assert mixed.status_code == 200 and "no map (queued)" in mixed.text
+    rows = list(csv.DictReader(io.StringIO(teams.get("/ui/compare.csv", params={"ids": f"{a},{q}"}).text)))
+    dist = next(x for x in rows if x["quantity"] == "statistics.distance_km")
+    assert float(dist[a]) == 10.0 and dist[q] == "" and dist[f"delta {q[:8]} - {a[:8]}"] == ""
 
 
 def _order(html: str, ids: list[str]) -> list[str]:
