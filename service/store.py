@@ -453,16 +453,18 @@ class RunStore:
         return bool(self.r.ping())
 
     # ------------------------------------------------------------------ archive (dashboard; appended, issue 17)
-    def set_archived(self, run_id: str, archived: bool) -> None:
+    # only on an existing record: a purge racing an archive must not leave a stub hash without expiry
+    _ARCHIVE = """
+if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
+if ARGV[1] == '1' then redis.call('HSET', KEYS[1], 'archived', '1') else redis.call('HDEL', KEYS[1], 'archived') end
+redis.call('HSET', KEYS[1], 'updated_at', ARGV[2])
+return 1
+"""
+
+    def set_archived(self, run_id: str, archived: bool) -> bool:
         """``archived`` = "1" hides a run from the dashboard's default run list; nothing else changes
-        (not its expiry, not its dedup key, not its products)."""
-        if archived:
-            self.r.hset(self.run_key(run_id), mapping={"archived": "1", "updated_at": repr(time.time())})
-        else:
-            pipe = self.r.pipeline()
-            pipe.hdel(self.run_key(run_id), "archived")
-            pipe.hset(self.run_key(run_id), "updated_at", repr(time.time()))
-            pipe.execute()
+        (not its expiry, not its dedup key, not its products). False when the run no longer exists."""
+        return bool(self.r.eval(self._ARCHIVE, 1, self.run_key(run_id), "1" if archived else "0", repr(time.time())))
 
     def archived(self, run_id: str) -> bool:
         return self.r.hget(self.run_key(run_id), "archived") == "1"

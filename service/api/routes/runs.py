@@ -392,7 +392,8 @@ def unpin_run(request: Request, run_id: RunId, st: StoreDep, settings: SettingsD
 def archive_run(request: Request, run_id: RunId, st: StoreDep, settings: SettingsDep, owner: OwnerDep):
     """Owner or admin; idempotent. The run, its products and its expiry are unchanged."""
     _owned_record(st, run_id, owner, settings, "archive")
-    st.set_archived(run_id, True)
+    if not st.set_archived(run_id, True):  # purged meanwhile
+        raise _not_found(run_id)
     return status_body(request, st, st.get(run_id), partial=False, caller=owner, admins=settings.admins)
 
 
@@ -400,7 +401,8 @@ def archive_run(request: Request, run_id: RunId, st: StoreDep, settings: Setting
                responses={**problem_responses(401, 403, 404, 422)})
 def unarchive_run(request: Request, run_id: RunId, st: StoreDep, settings: SettingsDep, owner: OwnerDep):
     _owned_record(st, run_id, owner, settings, "unarchive")
-    st.set_archived(run_id, False)
+    if not st.set_archived(run_id, False):  # purged meanwhile
+        raise _not_found(run_id)
     return status_body(request, st, st.get(run_id), partial=False, caller=owner, admins=settings.admins)
 
 
