@@ -210,6 +210,7 @@ class RunStatus(BaseModel):
     read_only: bool = Field(False, description="the caller is not the owner (nor an admin): it may read the run; "
                             "its DELETE withdraws its own interest and never cancels another team's run")
     pinned: bool = Field(False, description="kept past the retention time and the disk budget")
+    archived: bool = Field(False, description="hidden from the dashboard's default run list (PUT /v1/runs/{id}/archive)")
     estimate: dict[str, float] | None = Field(None, description="POST only: the admission estimate "
                                               "(rover_steps [-], memory_bytes [byte], expected_wall_s [s])")
     progress: Progress

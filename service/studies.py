@@ -16,6 +16,8 @@ Keys (``P`` = ``settings.key_prefix``)::
                             created_at/started_at/finished_at/updated_at/last_tick_at, error, result (JSON)
     P:study:{id}:cases      hash case index -> {status, run_id, deduplicated, responses, error} JSON
     P:study:{id}:inflight   set of case indices whose run is queued or running
+    P:study:{id}:case_status hash case index -> status; P:study:{id}:counts hash status -> cases;
+    P:study:{id}:cached     set of case indices answered by the run cache (the three kept by set_case)
     P:study:{id}:fullruns   hash case index -> run id of a batched case run in full
     P:study:{id}:lock       driver lock (SET NX EX): one tick at a time
     P:studies               sorted set id -> created_at
@@ -122,7 +124,7 @@ class StudyStore:
                 pipe.execute()
             except Exception:  # noqa: BLE001 - WatchError: someone else ended it
                 return False
-        for sub in ("", "cases", "inflight"):
+        for sub in ("", "cases", "case_status", "counts", "cached", "inflight", "fullruns"):
             self.r.expire(self.key(study_id, sub) if sub else self.key(study_id), self.ttl)
         return True
 
@@ -151,9 +153,44 @@ class StudyStore:
     def cases(self, study_id: str) -> dict[int, dict]:
         return {int(k): json.loads(v) for k, v in self.r.hgetall(self.key(study_id, "cases")).items()}
 
+    # the case record, its status and the per-status counters in one step: a status read is O(1)
+    # (HGETALL of a small hash), not a parse of every case of a 10^4-case study on each poll
+    _SET_CASE = """
+local old = redis.call('HGET', KEYS[2], ARGV[1])
+if old then redis.call('HINCRBY', KEYS[3], old, -1) end
+redis.call('HSET', KEYS[1], ARGV[1], ARGV[2])
+redis.call('HSET', KEYS[2], ARGV[1], ARGV[3])
+redis.call('HINCRBY', KEYS[3], ARGV[3], 1)
+if ARGV[4] == '1' then redis.call('SADD', KEYS[4], ARGV[1]) else redis.call('SREM', KEYS[4], ARGV[1]) end
+for i = 1, 4 do redis.call('EXPIRE', KEYS[i], tonumber(ARGV[5])) end
+return 1
+"""
+
     def set_case(self, study_id: str, index: int, case: dict) -> None:
-        self.r.hset(self.key(study_id, "cases"), str(index), json.dumps(json_safe(case)))
-        self.r.expire(self.key(study_id, "cases"), self.ttl)
+        keys = [self.key(study_id, k) for k in ("cases", "case_status", "counts", "cached")]
+        self.r.eval(self._SET_CASE, 4, *keys, str(index), json.dumps(json_safe(case)), case.get("status", "?"),
+                    "1" if case.get("deduplicated") else "0", self.ttl)
+
+    def case(self, study_id: str, index: int) -> dict | None:
+        raw = self.r.hget(self.key(study_id, "cases"), str(index))
+        return None if raw is None else json.loads(raw)
+
+    def recorded(self, study_id: str) -> set[int]:
+        """Indices of the cases with a record (ended, or submitted as a run)."""
+        return {int(k) for k in self.r.hkeys(self.key(study_id, "cases"))}
+
+    def counts(self, study_id: str) -> tuple[dict[str, int], int]:
+        """({status: cases}, cases answered by the run cache) without reading the case records
+        (studies recorded before the counters existed are counted from their records)."""
+        counts = {k: int(v) for k, v in self.r.hgetall(self.key(study_id, "counts")).items() if int(v)}
+        if counts or not self.r.exists(self.key(study_id, "cases")):
+            return counts, int(self.r.scard(self.key(study_id, "cached")))
+        out: dict[str, int] = {}
+        cached = 0
+        for c in self.cases(study_id).values():
+            out[c.get("status", "?")] = out.get(c.get("status", "?"), 0) + 1
+            cached += bool(c.get("deduplicated"))
+        return out, cached
 
     def full_run(self, study_id: str, index: int) -> str | None:
         """Run id of a batched case run in full (POST /v1/studies/{id}/cases/{i}/run), if any."""
@@ -494,7 +531,7 @@ def study_cases(self, study_id: str, start: int, stop: int) -> str:
     if rec is None or rec["status"] in STUDY_TERMINAL:
         return "nothing to do"
     spec, design = spec_and_design(study_id, rec["spec"])
-    done = set(ss.cases(study_id))
+    done = ss.recorded(study_id)
     for i in range(start, stop):
         if i in done:
             continue

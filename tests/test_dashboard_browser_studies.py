@@ -72,6 +72,20 @@ def test_study_page_progress_table_sorting_and_plots(live_app, browser):  # noqa
     assert "6 of 12 cases failed" in browser.find_element(By.CSS_SELECTOR, f'tr[data-study="{sid}"] .badge').text
     link.click()
     wait(browser, lambda d: d.current_url.endswith(f"/ui/studies/{sid}"), what="study page from the list")
+    # a batched case run in full: the button posts it and opens its run page; the table then links the run
+    btn = wait(browser, lambda d: d.find_element(By.CSS_SELECTOR, '#case-table tr[data-status="succeeded"] [data-run-case]'),
+               what="run-in-full button")
+    case = btn.find_element(By.XPATH, "./ancestor::tr").get_attribute("data-case")
+    btn.click()
+    wait(browser, lambda d: "/ui/runs/" in d.current_url, what="the case's run page")
+    run_id = browser.current_url.rstrip("/").split("/")[-1]
+    run = httpx.get(f"{live_app}/v1/runs/{run_id}", headers={"X-API-Key": KEYS["alice"]}, timeout=30).json()
+    assert run["labels"] == {"study": sid, "study_case": case}
+    browser.get(f"{live_app}/ui/studies/{sid}")
+    wait(browser, lambda d: d.find_element(By.CSS_SELECTOR, f'#case-table tr[data-case="{case}"] a[href="/ui/runs/{run_id}"]'),
+         what="the case links its run")
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#case-table [data-run-case]")) == 5  # the other succeeded cases
+    shot(browser, "13-study-case-run-link")
 
 
 def test_docs_and_redoc_render_from_packaged_assets(live_app, browser):  # noqa: F811

@@ -183,12 +183,14 @@ def studies(st: RunStore, limit: int = 50) -> tuple[list[dict], dict[str, list[s
         rec = ss.get(sid)
         if rec is None:
             continue
-        counts: dict[str, int] = {}
-        for c in ss.cases(sid).values():
-            counts[c.get("status", "?")] = counts.get(c.get("status", "?"), 0) + 1
-            if c.get("run_id"):
-                runs.setdefault(c["run_id"], []).append(sid)
+        counts, _cached = ss.counts(sid)
         spec = rec.get("spec") if isinstance(rec.get("spec"), dict) else {}
+        if spec.get("execution", "runs") == "runs":  # only run-backed cases have runs to list (batched: none)
+            for c in ss.cases(sid).values():
+                if c.get("run_id"):
+                    runs.setdefault(c["run_id"], []).append(sid)
+        for run_id in ss.r.hvals(ss.key(sid, "fullruns")):  # batched cases run in full
+            runs.setdefault(run_id, []).append(sid)
         design = spec.get("design")
         out.append({"id": sid, "short": sid[:8], "name": spec.get("name") or f"study {sid[:8]}",
                     "status": rec["status"], "status_text": status_text(rec["status"], rec["n_cases"], counts),
@@ -250,6 +252,7 @@ def study_view(st: RunStore, study_id: str) -> dict[str, Any] | None:
             "responses": responses, "rows": rows, "counts": counts, "n_cases": n, "ended": ended,
             "percent": int(100 * ended / n) if n else 100, "status_text": status_text(rec["status"], n, counts),
             "terminal": rec["status"] in ("succeeded", "failed", "canceled"), "result": result,
+            "full_runs": {int(k): v for k, v in ss.r.hgetall(ss.key(study_id, "fullruns")).items()},
             "created": ts(rec.get("created_at")), "finished": ts(rec.get("finished_at"))}
 
 
@@ -639,15 +642,25 @@ _EXTRA_SUFFIX = (("_bits", "bit"), ("_mb", "MB"), ("_hour", "h"), ("_sol", "sol"
 def unit_for(name: str) -> str:
     """Unit of a dotted quantity name (``statistics.distance_km`` -> ``km``) for display.
 
-    The ONE place the dashboard looks units up: today derived from the suffix rules of
-    :func:`sim_core.studies.plots.unit_of` (plus ``_per_`` rates, bits and fractions/counts); switch this
-    function to the metric catalogue (``sim_core.metrics.catalog``) once it is on main.
+    The ONE place the dashboard looks units up: parameters from the parameter schema, metrics and
+    statistics from the metric catalogue (``sim_core.metrics.catalog``; fractions and counts
+    labelled so); keys the catalogue does not know (an older result) by the suffix rules of
+    :func:`sim_core.studies.plots.unit_of` (plus ``_per_`` rates and bits).
     """
+    from sim_core.metrics.catalog import metric_info
     from sim_core.studies.plots import unit_of
 
     pu = _param_units()
     if name in pu:  # a parameter: the schema's unit
         return pu[name]
+    try:
+        info = metric_info(name)
+    except KeyError:
+        pass
+    else:
+        if info.kind in ("fraction", "count") and info.unit == "-":
+            return info.kind
+        return info.unit
     leaf = name.split(".")[-1].split("[")[0]
     if "_per_" in leaf:  # rates: energy_generated_wh_per_sol -> Wh/sol, data_per_km_bits -> bit/km
         num, den = leaf.rsplit("_per_", 1)
@@ -688,20 +701,17 @@ def _leaf_unit(leaf: str) -> str:
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k/n (default 95 %, z = 1.96); always within [0, 1].
+    """Wilson score interval of a binomial proportion k/n (default 95 %), always within [0, 1]:
+    :func:`sim_core.metrics.reachability.wilson_interval` (the metrics' own), with n = 0 giving the
+    uninformative [0, 1] and a count outside 0..n refused."""
+    from sim_core.metrics.reachability import wilson_interval as _wilson
 
-    (Wilson 1927; Brown, Cai & DasGupta 2001): centre (k + z²/2)/(n + z²), half-width
-    z·sqrt(k(n-k)/n + z²/4)/(n + z²). n = 0 gives the uninformative [0, 1]."""
     if n <= 0:
         return 0.0, 1.0
     if not 0 <= k <= n:
         raise ValueError(f"wilson_interval needs 0 <= k <= n (k={k}, n={n})")
-    z2 = z * z
-    centre = (k + z2 / 2) / (n + z2)
-    half = z * math.sqrt(k * (n - k) / n + z2 / 4) / (n + z2)
-    lo, hi = max(0.0, centre - half), min(1.0, centre + half)
-    # exact ends: no rover moved -> 0, all moved -> 1 (rounding must not leave 1e-17 above 0)
-    return (0.0 if k == 0 else lo), (1.0 if k == n else hi)
+    lo, hi = _wilson(k, n, z)
+    return float(lo), float(hi)
 
 
 def _num(v: Any) -> bool:

@@ -90,7 +90,7 @@ def status_body(request: Request, st: RunStore, rec: dict, *, partial: bool = Tr
         "cancel_requested": rec["cancel_requested"], "deduplicated": deduplicated,
         "owner": rec.get("owner"), "labels": rec.get("labels") or {},
         "read_only": caller is not None and rec.get("owner") not in (None, caller) and caller not in admins,
-        "pinned": st.pinned(run_id),
+        "pinned": st.pinned(run_id), "archived": rec.get("archived") == "1",
         "progress": {"fraction": fraction, "chunks_done": chunks_done, "chunks_total": len(chunks),
                      "rovers_done": min(rovers_done, n), "rovers_total": n,
                      "rover_sols_done": sum(p.get("rover_sols_done", 0.0) for p in prog.values()),

@@ -196,12 +196,9 @@ def _celery(request: Request, queue, settings):
 
 
 def _status(request: Request, ss: S.StudyStore, rec: dict) -> dict:
-    cases = ss.cases(rec["id"])
-    counts = {"succeeded": 0, "failed": 0, "submitted": 0}
-    cached = 0
-    for c in cases.values():
-        counts[c["status"]] = counts.get(c["status"], 0) + 1
-        cached += bool(c.get("deduplicated"))
+    counts, cached = ss.counts(rec["id"])
+    counts = {"succeeded": 0, "failed": 0, "submitted": 0, **counts}
+    n_recorded = sum(counts.values())
     n = rec["n_cases"]
     ended = counts["succeeded"] + counts["failed"]
     links = {"self": str(request.url_for("get_study", study_id=rec["id"]))}
@@ -214,7 +211,7 @@ def _status(request: Request, ss: S.StudyStore, rec: dict) -> dict:
     return {"id": rec["id"], "name": spec.get("name", ""), "status": rec["status"], "status_text": text,
             "design": {**{k: v for k, v in spec["design"].items() if k != "cases"}, "n_cases": n,
                        "factors": [f["name"] for f in spec["factors"]], "execution": spec.get("execution", "runs")},
-            "progress": {"fraction": ended / n if n else 1.0, "cases_total": n, "cases_pending": n - len(cases),
+            "progress": {"fraction": ended / n if n else 1.0, "cases_total": n, "cases_pending": n - n_recorded,
                          "cases_in_flight": counts["submitted"], "cases_succeeded": counts["succeeded"],
                          "cases_failed": counts["failed"], "cases_cached": cached},
             "created_at": _ts(rec["created_at"]), "started_at": _ts(rec.get("started_at")),
@@ -371,7 +368,7 @@ def _case_index(ss: S.StudyStore, study_id: str, index: int) -> tuple[dict, Any,
 def _case_body(request: Request, ss: S.StudyStore, study_id: str, index: int, spec, design) -> dict:
     from sim_core.studies import case_parameters
 
-    c = ss.cases(study_id).get(index) or {"status": "pending"}
+    c = ss.case(study_id, index) or {"status": "pending"}
     run_id = c.get("run_id") or ss.full_run(study_id, index)
     links = {"study": str(request.url_for("get_study", study_id=study_id)),
              "self": str(request.url_for("get_study_case", study_id=study_id, index=index)),

@@ -161,6 +161,21 @@
     if (purge && purge.dataset.after) location.href = purge.dataset.after;
     else location.reload();
   });
+  // ---------------------------------------------------------------- study case run in full
+  // delegated: the study's case table is replaced by the live refresh
+  document.addEventListener("click", async (ev) => {
+    const b = ev.target.closest("[data-run-case]");
+    if (!b) return;
+    b.disabled = true;
+    const r = await fetch(API + "/studies/" + b.dataset.runCase + "/run", { method: "POST", headers: headers() });
+    if (r.status === 401) return toLogin();
+    if (!r.ok) {
+      b.disabled = false;
+      showProblem(document.getElementById("study-problem"), await problemOf(r));
+      return;
+    }
+    location.href = "/ui/runs/" + (await r.json()).id;
+  });
   const expand = document.getElementById("expand-all");
   if (expand) {
     expand.addEventListener("click", (ev) => {
