@@ -425,23 +425,24 @@ def unpin_run(request: Request, run_id: RunId, st: StoreDep, settings: SettingsD
 
 
 # ---- archive (issue 17, dashboard): a flag on the record that hides the run from the default run list
+def _set_archived(request: Request, run_id: str, st: RunStore, settings, owner: str, on: bool) -> dict:
+    _owned_record(st, run_id, owner, settings, "archive" if on else "unarchive")
+    if not st.set_archived(run_id, on):  # purged meanwhile
+        raise _not_found(run_id)
+    return status_body(request, st, st.get(run_id), partial=False, caller=owner, admins=settings.admins)
+
+
 @router.put("/{run_id}/archive", response_model=RunStatus, summary="Archive a run: hidden from the default run list",
             responses={**problem_responses(401, 403, 404, 422)})
 def archive_run(request: Request, run_id: RunId, st: StoreDep, settings: SettingsDep, owner: OwnerDep):
     """Owner or admin; idempotent. The run, its products and its expiry are unchanged."""
-    _owned_record(st, run_id, owner, settings, "archive")
-    if not st.set_archived(run_id, True):  # purged meanwhile
-        raise _not_found(run_id)
-    return status_body(request, st, st.get(run_id), partial=False, caller=owner, admins=settings.admins)
+    return _set_archived(request, run_id, st, settings, owner, True)
 
 
 @router.delete("/{run_id}/archive", response_model=RunStatus, summary="Unarchive a run (listed again)",
                responses={**problem_responses(401, 403, 404, 422)})
 def unarchive_run(request: Request, run_id: RunId, st: StoreDep, settings: SettingsDep, owner: OwnerDep):
-    _owned_record(st, run_id, owner, settings, "unarchive")
-    if not st.set_archived(run_id, False):  # purged meanwhile
-        raise _not_found(run_id)
-    return status_body(request, st, st.get(run_id), partial=False, caller=owner, admins=settings.admins)
+    return _set_archived(request, run_id, st, settings, owner, False)
 
 
 @router.post("/{run_id}/purge", status_code=204, summary="Delete a run's record and products now (cancels it first)",
