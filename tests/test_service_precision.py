@@ -234,7 +234,8 @@ def test_admission_at_max_rovers_and_the_extension_compare_and_set(api_settings)
         assert reap_once(st, c.app.state.queue, s)["redispatched"] == 5
         assert r.llen(s.queue) == 5
         # no round once the run has its report or is canceled
-        st.record_precision(run_id, {"n_rovers": 18})
+        st.record_precision(run_id, {"response": "distance_km", "target_rel": 0.05, "achieved_rel": 0.04, "mean": 10.0,
+                                     "halfwidth": 0.4, "n_rovers": 18, "batches": [6, 14, 18], "reached": True})
         assert not st.extend_run(run_id, 5, [*rec["chunks"], [18, 22]], grown, [6, 14, 18, 22], 6.0, {})
-        c.delete(f"/v1/runs/{run_id}")
+        assert c.delete(f"/v1/runs/{run_id}").json()["precision"]["report"]["n_rovers"] == 18
     r.delete(s.queue)
