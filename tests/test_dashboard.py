@@ -129,7 +129,7 @@ def test_units_come_from_one_lookup():
     assert u("metrics.telemetry.data_per_km_bits") == "bit/km" and u("metrics.telemetry.backlog_mb") == "MB"
     assert u("statistics.fraction_of_rovers_that_moved") == "fraction" and u("metrics.network.n_snapshots") == "count"
     assert u("metrics.network.summary.lambda2") == "-"  # dimensionless, shown as "1"
-    assert data.unit_text("-") == "1" and data.unit_text("") == "—"
+    assert data.unit_text("-") == "1" and data.unit_text("") == "—" and data.unit_text("km^2") == "km²"
     # numbers for people: 10 432 km (thin-space thousands), fractions as per cent in the headlines
     assert data.fmt_n(10432.3) == "10\u2009432" and data.fmt_n(0.76721) == "0.7672" and data.fmt_n(3e9) == "3.000e+09"
     assert data.fmt_q(0.8333, "fraction") == "83.3 %" and data.fmt_q(3.3e-4, "fraction") == "0.033 %"

@@ -60,10 +60,11 @@ def fmt(v: Any, digits: int = 4) -> str:
 
 
 def unit_text(u: str | None) -> str:
-    """A unit for display: dimensionless quantities show "1" (SI), a missing unit "—"."""
+    """A unit for display: dimensionless quantities show "1" (SI), a missing unit "—", powers as
+    superscripts (km^2 -> km²)."""
     if not u:
         return "—"
-    return "1" if u == "-" else u
+    return "1" if u == "-" else u.replace("^-1", "⁻¹").replace("^2", "²").replace("^3", "³")
 
 
 def fmt_n(v: Any, digits: int = 4) -> str:
