@@ -86,6 +86,12 @@ def test_study_page_progress_table_sorting_and_plots(live_app, browser):  # noqa
          what="the case links its run")
     assert len(browser.find_elements(By.CSS_SELECTOR, "#case-table [data-run-case]")) == 5  # the other succeeded cases
     shot(browser, "13-study-case-run-link")
+    # in the run list the case's run shows the case's factor values
+    browser.get(f"{live_app}/ui")
+    cell = wait(browser, lambda d: d.find_element(By.CSS_SELECTOR, f'tr[data-run="{run_id}"] td.factors'), what="factors cell")
+    row = next(x for x in httpx.get(f"{live_app}/v1/studies/{sid}/result", headers={"X-API-Key": KEYS["alice"]},
+                                    timeout=30).json()["table"] if str(x["case"]) == case)
+    assert f"radius_m={row['factors']['rover.radius_m']:g}" in cell.text, cell.text
 
 
 def test_docs_and_redoc_render_from_packaged_assets(live_app, browser):  # noqa: F811

@@ -201,7 +201,8 @@ def studies(st: RunStore, limit: int = 50) -> tuple[list[dict], dict[str, list[s
 
 
 def run_factors(st: RunStore, limit: int = 50) -> dict[str, dict[str, Any]]:
-    """run id -> {factor: value} of the study case it ran (studies with execution ``runs``)."""
+    """run id -> {factor: value} of the study case it ran (execution ``runs``, or a batched case run
+    in full); a batched study's case records are not read (a 10^4-case study on every refresh)."""
     try:
         from ..studies import StudyStore, spec_and_design
     except ImportError:
@@ -212,16 +213,19 @@ def run_factors(st: RunStore, limit: int = 50) -> dict[str, dict[str, Any]]:
         rec = ss.get(sid)
         if rec is None:
             continue
-        cases = {i: c for i, c in ss.cases(sid).items() if c.get("run_id")}
-        if not cases:
+        run_ids = {int(k): v for k, v in ss.r.hgetall(ss.key(sid, "fullruns")).items()}
+        spec = rec.get("spec") if isinstance(rec.get("spec"), dict) else {}
+        if spec.get("execution", "runs") == "runs":
+            run_ids.update({i: c["run_id"] for i, c in ss.cases(sid).items() if c.get("run_id")})
+        if not run_ids:
             continue
         try:
             _spec, design = spec_and_design(sid, rec["spec"])
         except Exception:  # noqa: BLE001 - a spec of an older version: no factor columns
             continue
-        for i, c in cases.items():
+        for i, run_id in run_ids.items():
             if i < len(design.cases):
-                out.setdefault(c["run_id"], design.cases[i])
+                out.setdefault(run_id, design.cases[i])
     return out
 
 
