@@ -486,7 +486,7 @@ def case_problem(exc: Exception) -> dict:
 def run_case(spec: StudySpec, params: dict, max_rover_sols: float) -> dict:
     """One batched case in this worker: the case record (status, responses, stderr, n_rovers ...)."""
     from sim_core.params import ParameterError, from_dict
-    from sim_core.precision import with_n_rovers
+    from sim_core.precision import worst_case
     from sim_core.studies.analysis import response_stderr
     from sim_core.studies.runner import simulate_case
 
@@ -495,9 +495,7 @@ def run_case(spec: StudySpec, params: dict, max_rover_sols: float) -> dict:
     case: dict[str, Any] = {"status": "failed", "run_id": None, "deduplicated": False, "responses": {}, "error": None}
     try:
         p = from_dict(params)
-        pr = p.mission.precision
-        worst = with_n_rovers(p, pr.max_rovers) if pr.ci_halfwidth_rel is not None else p
-        if sa.expected_rover_sols(worst) > max_rover_sols:  # the same per-run cap as POST /v1/runs
+        if sa.expected_rover_sols(worst_case(p)) > max_rover_sols:  # the same per-run cap as POST /v1/runs
             raise ParameterError("mission.n_rovers", f"n_rovers x sols must be <= {max_rover_sols:g}")
         t = time.perf_counter()
         result = simulate_case(params, metrics=spec.needs_metrics)

@@ -103,16 +103,15 @@ def _simulate(args) -> int:
     except ParameterError as exc:
         print(f"tumbleweed: invalid parameters: {exc}", file=sys.stderr)
         return 2
-    adaptive = params.mission.precision.ci_halfwidth_rel is not None
-    if adaptive:  # rovers are added until the interval is narrow: admitted at the worst case, max_rovers
-        from .precision import check_precision, with_n_rovers
+    from .precision import check_precision, worst_case
 
-        try:
-            check_precision(params)
-        except ParameterError as exc:
-            print(f"tumbleweed: invalid parameters: {exc}", file=sys.stderr)
-            return 2
-    cost = estimate_cost(with_n_rovers(params, params.mission.precision.max_rovers) if adaptive else params)
+    adaptive = params.mission.precision.ci_halfwidth_rel is not None
+    try:
+        check_precision(params)  # max_rovers must admit the first batch (target on)
+    except ParameterError as exc:
+        print(f"tumbleweed: invalid parameters: {exc}", file=sys.stderr)
+        return 2
+    cost = estimate_cost(worst_case(params))  # a precision run is admitted at max_rovers, its worst case
     print(f"cost estimate{' (at mission.precision.max_rovers)' if adaptive else ''}: {cost.summary()}",
           file=sys.stderr)
     over = cost.exceeds(MAX_ROVER_STEPS, MAX_MEMORY_BYTES)

@@ -31,6 +31,7 @@ __all__ = [
     "precision_step",
     "simulate_to_precision",
     "with_n_rovers",
+    "worst_case",
 ]
 
 #: two-sided 95 % normal quantile, as in sim_core.metrics.stats
@@ -84,6 +85,13 @@ def _next_count(n: int, rel: float, target: float, cap: int, first: int) -> int:
     more so one more batch usually suffices, at least one first-batch more and at most 4x."""
     want = n * (rel / target) ** 2 * 1.1 if math.isfinite(rel) else 4 * n
     return int(min(cap, max(n + first, min(4 * n, math.ceil(want)))))
+
+
+def worst_case(params: SimulationParams) -> SimulationParams:
+    """The run as large as it may grow: ``mission.n_rovers = max_rovers`` when a precision target is
+    on (what cost admission counts), else ``params`` itself."""
+    pr = params.mission.precision
+    return with_n_rovers(params, pr.max_rovers) if pr.ci_halfwidth_rel is not None else params
 
 
 def check_precision(params: SimulationParams) -> None:

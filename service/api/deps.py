@@ -142,7 +142,7 @@ def check_study_cost(spec, design, settings: Settings) -> float:
     ``mission.precision`` counts at ``max_rovers``, its worst case (as ``POST /v1/runs``)."""
     from sim_core.cost import estimate_cost
     from sim_core.params import ParameterError, from_dict
-    from sim_core.precision import with_n_rovers
+    from sim_core.precision import worst_case
     from sim_core.studies.design import case_parameters
 
     limit, n = settings.max_study_rover_steps, len(design.cases)
@@ -153,9 +153,7 @@ def check_study_cost(spec, design, settings: Settings) -> float:
         d = case_parameters(spec, design.cases[i], design.seeds[i])
         try:
             p = from_dict({k: d[k] for k in ("mission", "numerics") if k in d})
-            if p.mission.precision.ci_halfwidth_rel is not None:  # a precision case: its worst case, as POST /v1/runs
-                p = with_n_rovers(p, p.mission.precision.max_rovers)
-            return estimate_cost(p, threads=1).rover_steps
+            return estimate_cost(worst_case(p), threads=1).rover_steps  # a precision case: at max_rovers
         except (ParameterError, ValueError, TypeError, KeyError):
             return None
 

@@ -6,8 +6,8 @@ dashboard adds no state of its own. Fields that later service changes may add to
 ``workers`` ...) are shown when present and marked "not recorded" otherwise (the one exception:
 the ``archived`` flag, set by ``PUT /v1/runs/{id}/archive``).
 
-Units: every quantity's unit comes from :func:`unit_for` (today suffix rules; to be switched to the
-metric catalogue). Intervals: fractions of a count (rovers that moved, rover-sols short of energy,
+Units: every quantity's unit comes from :func:`unit_for` (the parameter schema and the metric
+catalogue). Intervals: fractions of a count (rovers that moved, rover-sols short of energy,
 rovers reaching a target) get a Wilson score interval (:func:`wilson_interval`); other intervals are the
 results' normal ones, clipped to the range the quantity can take.
 """
@@ -282,7 +282,7 @@ def design_columns(rows: list[dict], max_cols: int = 8) -> list[dict[str, str]]:
     if len(flats) < 2:
         return []
     order = {f["name"]: i for i, f in enumerate(_schema())}
-    units = {f["name"]: f.get("unit") or "-" for f in _schema()}
+    units = _param_units()
     keys = sorted({k for fl in flats for k in fl} - {"seed"}, key=lambda k: (order.get(k, 10**6), k))
     cols = []
     for k in keys:
@@ -553,7 +553,7 @@ def compare(recs: list[dict], baseline: int = 0) -> dict[str, Any]:
     change of each run against ``recs[baseline]``, and the provenance."""
     flats = [flatten(r.get("params") or {}) for r in recs]
     names = [f["name"] for f in _schema()]
-    units = {f["name"]: f.get("unit") or "-" for f in _schema()}
+    units = _param_units()
     names += sorted({k for fl in flats for k in fl} - set(names))
     params = []
     for n in names:
@@ -639,18 +639,13 @@ def compare_csv(recs: list[dict], baseline: int = 0) -> str:
 
 # ---------------------------------------------------------------- units and intervals (run page, compare, list)
 
-# compound suffixes the suffix rules of sim_core.studies.plots.unit_of do not know (rate "_per_")
-_EXTRA_SUFFIX = (("_bits", "bit"), ("_mb", "MB"), ("_hour", "h"), ("_sol", "sol"), ("_pass", "pass"),
-                 ("_passes", "pass"), ("_km", "km"))
-
-
 def unit_for(name: str) -> str:
     """Unit of a dotted quantity name (``statistics.distance_km`` -> ``km``) for display.
 
     The ONE place the dashboard looks units up: parameters from the parameter schema, metrics and
     statistics from the metric catalogue (``sim_core.metrics.catalog``; fractions and counts
     labelled so); keys the catalogue does not know (an older result) by the suffix rules of
-    :func:`sim_core.studies.plots.unit_of` (plus ``_per_`` rates and bits).
+    :func:`sim_core.studies.plots.unit_of`.
     """
     from sim_core.metrics.catalog import metric_info
     from sim_core.studies.plots import unit_of
@@ -666,21 +661,10 @@ def unit_for(name: str) -> str:
         if info.kind in ("fraction", "count") and info.unit == "-":
             return info.kind
         return info.unit
+    u = unit_of(name)  # a key the catalogue does not know (an older result): the name's suffix
+    if u != "-":
+        return u
     leaf = name.split(".")[-1].split("[")[0]
-    if "_per_" in leaf:  # rates: energy_generated_wh_per_sol -> Wh/sol, data_per_km_bits -> bit/km
-        num, den = leaf.rsplit("_per_", 1)
-        if "_" in den:  # "<quantity>_per_<den>_<unit>": the unit suffix is at the end
-            den, last = den.split("_", 1)
-            num = "_" + last
-        u_num, u_den = _leaf_unit("_" + num), _leaf_unit("_" + den)
-        if u_num != "-" or u_den != "-":
-            return f"{u_num if u_num != '-' else '1'}/{u_den if u_den != '-' else den}"
-    u = unit_of(name)
-    if u != "-":
-        return u
-    u = _leaf_unit(leaf)
-    if u != "-":
-        return u
     if "fraction" in leaf:  # (coverage.overlap is a ratio >= 1, not a fraction)
         return "fraction"
     if leaf in ("n", "npix", "rover_steps", "rover_sols") or leaf.startswith("n_") or leaf.endswith(("_count", "_pixels")):
@@ -691,18 +675,6 @@ def unit_for(name: str) -> str:
 @functools.lru_cache(maxsize=1)
 def _param_units() -> dict[str, str]:
     return {f["name"]: f.get("unit") or "-" for f in _schema()}
-
-
-def _leaf_unit(leaf: str) -> str:
-    from sim_core.studies.plots import unit_of
-
-    u = unit_of(leaf)
-    if u != "-":
-        return u
-    for suf, unit in _EXTRA_SUFFIX:
-        if leaf.endswith(suf):
-            return unit
-    return "-"
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:

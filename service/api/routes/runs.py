@@ -198,7 +198,7 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
     the key's queued + running runs would pass ``max_active_runs_per_key`` or
     ``max_key_inflight_rover_steps``."""
     from sim_core.params import ParameterError
-    from sim_core.precision import check_precision, with_n_rovers
+    from sim_core.precision import check_precision, worst_case
 
     raw = body.model_dump(mode="json")
     labels = raw.pop("labels", None) or {}
@@ -217,7 +217,7 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
         raise _field_problem("environment.mcd_dir", "not an MCD directory this server offers (see GET /v1/environments)")
     # a precision run is admitted at its worst case, max_rovers (as study cases: service.studies.run_case)
     adaptive = params.mission.precision.ci_halfwidth_rel is not None
-    worst = with_n_rovers(params, params.mission.precision.max_rovers) if adaptive else params
+    worst = worst_case(params)
     n_field = "mission.precision.max_rovers" if adaptive else "mission.n_rovers"
     rover_sols = sa.expected_rover_sols(worst)
     if rover_sols > settings.max_rover_sols:
