@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import hashlib
 import secrets
+import types
+import typing
 from typing import Annotated
 
 from fastapi import Depends, Request, Security
@@ -87,22 +89,34 @@ def get_owner(settings: SettingsDep, key: Annotated[str | None, Security(api_key
 OwnerDep = Annotated[str, Depends(get_owner)]
 
 
+def _is_list(annotation) -> bool:
+    """``list[str]``, ``tuple[...]``, ``set[...]`` (also inside ``X | None``): may repeat in a query."""
+    origin = typing.get_origin(annotation)
+    if origin in (list, tuple, set, frozenset):
+        return True
+    return origin in (typing.Union, types.UnionType) and any(_is_list(a) for a in typing.get_args(annotation))
+
+
 def reject_unknown_query(request: Request) -> None:
-    """Unknown query parameters are client errors (a typo such as ``?limt=5`` must not pass silently)."""
+    """Unknown query parameters are client errors (a typo such as ``?limt=5`` must not pass silently),
+    and so is a single-valued parameter given twice (``?offset=5&offset=0``: which one counts?)."""
     route = request.scope.get("route")
     if route is None or not request.query_params:
         return
-    allowed: set[str] = set()
+    allowed: dict[str, bool] = {}
     stack = [route.dependant]
     while stack:  # the route's own query parameters and those of its sub-dependencies
         d = stack.pop()
-        allowed |= {p.alias for p in d.query_params}
+        allowed.update({p.alias: _is_list(p.field_info.annotation) for p in d.query_params})
         stack.extend(d.dependencies)
-    unknown = sorted(set(request.query_params) - allowed)
-    if unknown:
-        raise ProblemException(422, f"unknown query parameter {unknown[0]!r}", kind="invalid-parameters",
-                               title="Invalid parameters",
-                               errors=[{"field": f"query.{u}", "message": "unknown query parameter"} for u in unknown])
+    names = [k for k, _ in request.query_params.multi_items()]
+    errors = [{"field": f"query.{u}", "message": "unknown query parameter"} for u in sorted(set(names) - set(allowed))]
+    errors += [{"field": f"query.{k}", "message": f"given {names.count(k)} times; it takes one value"}
+               for k in sorted(set(names)) if k in allowed and not allowed[k] and names.count(k) > 1]
+    if errors:
+        first = errors[0]
+        raise ProblemException(422, f"{first['field'].removeprefix('query.')!r}: {first['message']}",
+                               kind="invalid-parameters", title="Invalid parameters", errors=errors)
 
 
 # ------------------------------------------------------------------ teams
