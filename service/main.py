@@ -63,7 +63,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version="1.0.0",
         summary="Monte Carlo runs of wind-driven Tumbleweed rover swarms on Mars",
         description="Submit runs (POST /v1/runs), poll them (GET /v1/runs/{id}), fetch statistics and products. "
-                    "Errors are RFC 9457 application/problem+json.",
+                    "Errors are RFC 9457 application/problem+json. Query parameters are strict: an undeclared "
+                    "one, or a single-valued one given twice, is refused with 422 naming it (a misspelt filter "
+                    "must not silently return everything).",
         generate_unique_id_function=_unique_id,
         lifespan=lifespan,
     )
