@@ -5,6 +5,10 @@ Indices come in SALib's layout (``S1``, ``S1_conf``, ``ST``, ``ST_conf``[, ``S2`
 ``mu_star``, ``sigma``, ``mu_star_conf``), one list entry per factor in the spec's order, plus
 ``*_interval`` = index -/+ conf. Sobol'/Morris need every case of their design: when some failed,
 the index block says so in ``error`` instead of silently analysing a broken sample.
+
+An index that the sample cannot resolve is flagged, with the sample size that would (see
+:func:`sobol_warnings`, :func:`morris_warnings`): each index block carries its ``warnings`` and the
+result lists them all under ``warnings`` (the API, the CLI and the dashboard show the ``message``).
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ from .design import DesignMatrix
 from .spec import StudySpec
 
 __all__ = ["CaseOutcome", "ResponseError", "extract", "extract_responses", "analyze", "table_rows", "table_csv",
-           "table_columns", "response_stderr"]
+           "table_columns", "response_stderr", "sobol_warnings", "morris_warnings", "SOBOL_RESOLVED_CONF",
+           "SOBOL_RANGE_TOL", "MORRIS_RESOLVED_REL"]
 
 
 class ResponseError(LookupError):
@@ -140,6 +145,100 @@ def _response_matrix(spec: StudySpec, outcomes: Sequence[CaseOutcome | None]) ->
     return y
 
 
+#: Sobol' indices are fractions of the variance: a half-width below this resolves an index whatever its
+#: size (a negligible factor's S1 = 0.01 +/- 0.02 is a clear answer), and it is the half-width a
+#: suggested sample size aims at.
+SOBOL_RESOLVED_CONF = 0.05
+#: How far outside [0, 1] an estimate may lie before it is flagged: the estimators scatter a truly 0 (or 1)
+#: index by a few thousandths even at large N.
+SOBOL_RANGE_TOL = 0.02
+#: Morris mu* has the response's units: a half-width below this fraction of the largest mu* is resolved.
+MORRIS_RESOLVED_REL = 0.05
+
+
+def _next_pow2(n: float) -> int:
+    return 1 << max(0, math.ceil(math.log2(max(n, 1.0))))
+
+
+def _suggested(n: int, conf: float | None, target: float, pow2: bool) -> int:
+    """Sample size at which a half-width ``conf`` measured with ``n`` shrinks to ``target``: bootstrap
+    intervals narrow as 1/sqrt(N), so N' = N (conf / target)^2; at least 2 N (the index is flagged, so N
+    is too small) and a power of 2 for Saltelli. An unknown half-width (NaN) asks for 4 N."""
+    want = 4.0 * n if conf is None or not target > 0 else max(2.0 * n, n * (conf / target) ** 2)
+    return _next_pow2(want) if pow2 else math.ceil(want)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
+
+
+def sobol_warnings(response: str, block: Mapping[str, Any], n_factors: int) -> list[dict[str, Any]]:
+    """Sobol' S1/ST estimates the sample of base size N cannot vouch for:
+
+    * ``out_of_range``: the index lies more than :data:`SOBOL_RANGE_TOL` outside [0, 1], where no true
+      index can be (the estimator's sampling error is that large);
+    * ``wide_interval``: its confidence interval is wider than the index (half-width > |index| / 2)
+      and wider than +/- :data:`SOBOL_RESOLVED_CONF`;
+    * ``undefined``: the estimate is NaN.
+
+    Each names the N to try: the power of 2 at which the interval would shrink to about
+    +/- SOBOL_RESOLVED_CONF (N (conf / 0.05)^2, bootstrap intervals narrowing as 1/sqrt(N)), and its
+    number of cases, N (D + 2). S2 is not checked (its estimates are noisier still, and S1/ST flag
+    the same too-small N)."""
+    out: list[dict[str, Any]] = []
+    n = int(block["N"])
+    level = f"{100 * float(block.get('conf_level', 0.95)):g} %"
+    cases_per_n = n_factors + 2
+    for key in ("S1", "ST"):
+        for i, f in enumerate(block["factors"]):
+            s, conf = block[key][i], block[f"{key}_conf"][i]
+            if s is None:
+                problem, text = "undefined", "could not be estimated (NaN)"
+            elif s < -SOBOL_RANGE_TOL or s > 1 + SOBOL_RANGE_TOL:
+                problem, text = "out_of_range", "lies outside [0, 1]"
+            elif conf is not None and conf > abs(s) / 2 and conf > SOBOL_RESOLVED_CONF:
+                problem, text = "wide_interval", f"has a {level} interval wider than the index"
+            else:
+                continue
+            better = _suggested(n, conf, SOBOL_RESOLVED_CONF, pow2=True)
+            shown = "nan" if s is None else _fmt(s)
+            if s is not None and conf is not None:
+                shown += f" [{_fmt(s - conf)}, {_fmt(s + conf)}]"
+            out.append({"analysis": "sobol", "response": response, "factor": f, "index": key, "value": s,
+                        "conf": conf, "problem": problem, "samples": n, "suggested_samples": better,
+                        "message": f"{response}: {key} of {f} = {shown} {text}: N={n} base samples is too few; "
+                                   f"try samples >= {better} ({better * cases_per_n} cases) for intervals of about "
+                                   f"+/- {SOBOL_RESOLVED_CONF:g}"})
+    return out
+
+
+def morris_warnings(response: str, block: Mapping[str, Any], n_factors: int) -> list[dict[str, Any]]:
+    """Morris mu* estimates whose confidence interval is wider than the index (half-width > mu* / 2) and
+    than :data:`MORRIS_RESOLVED_REL` of the largest mu* (a negligible factor next to a dominant one is
+    a clear answer): ``wide_interval``, with the number of trajectories r at which the half-width would
+    shrink to mu* / 2 (r (conf / (mu* / 2))^2, at least 2 r) and its cases, r (D + 1). A NaN mu* is
+    ``undefined``. (mu* >= 0 by construction: there is no range to check.)"""
+    out: list[dict[str, Any]] = []
+    r = int(block["trajectories"])
+    finite = [m for m in block["mu_star"] if m is not None]
+    floor = MORRIS_RESOLVED_REL * max(finite, default=0.0)
+    for i, f in enumerate(block["factors"]):
+        m, conf = block["mu_star"][i], block["mu_star_conf"][i]
+        if m is None:
+            problem, text, target = "undefined", "could not be estimated (NaN)", None
+        elif conf is not None and conf > m / 2 and conf > floor:
+            problem, text, target = "wide_interval", "has a confidence interval wider than the index", max(m / 2, floor)
+        else:
+            continue
+        better = _suggested(r, conf, target or 0.0, pow2=False)
+        shown = "nan" if m is None else _fmt(m) + (f" [{_fmt(m - conf)}, {_fmt(m + conf)}]" if conf is not None else "")
+        out.append({"analysis": "morris", "response": response, "factor": f, "index": "mu_star", "value": m,
+                    "conf": conf, "problem": problem, "samples": r, "suggested_samples": better,
+                    "message": f"{response}: mu* of {f} = {shown} {text}: {r} trajectories are too few; "
+                               f"try samples >= {better} ({better * (n_factors + 1)} cases)"})
+    return out
+
+
 def _sobol(spec: StudySpec, design: DesignMatrix, y: np.ndarray) -> dict:
     from SALib.analyze import sobol
 
@@ -166,6 +265,7 @@ def _sobol(spec: StudySpec, design: DesignMatrix, y: np.ndarray) -> dict:
         if spec.design.second_order:
             block["S2"] = [_fl(row) for row in res["S2"]]
             block["S2_conf"] = [_fl(row) for row in res["S2_conf"]]
+        block["warnings"] = sobol_warnings(r.name, block, len(spec.factors))
         out[r.name] = block
     return out
 
@@ -183,9 +283,11 @@ def _morris(spec: StudySpec, design: DesignMatrix, y: np.ndarray) -> dict:
             continue
         res = morris.analyze(design.problem, design.unit, yj, num_resamples=spec.num_resamples,
                              conf_level=spec.conf_level, num_levels=spec.design.num_levels, seed=spec.seed)
-        out[r.name] = {"factors": spec.factor_names, "trajectories": spec.design.samples,
-                       "units": "response change per unit of the normalised factor range",
-                       **{k: _fl(res[k]) for k in ("mu", "mu_star", "sigma", "mu_star_conf")}}
+        block = {"factors": spec.factor_names, "trajectories": spec.design.samples,
+                 "units": "response change per unit of the normalised factor range",
+                 **{k: _fl(res[k]) for k in ("mu", "mu_star", "sigma", "mu_star_conf")}}
+        block["warnings"] = morris_warnings(r.name, block, len(spec.factors))
+        out[r.name] = block
     return out
 
 
@@ -280,6 +382,8 @@ def analyze(spec: StudySpec, design: DesignMatrix, outcomes: Sequence[CaseOutcom
     """Everything but the plots: table, per-response summary, Sobol' / Morris, main effects, failures."""
     y = _response_matrix(spec, outcomes)
     rows = table_rows(spec, design, outcomes)
+    sob = _sobol(spec, design, y) if spec.design.type == "sobol" else None
+    mor = _morris(spec, design, y) if spec.design.type == "morris" else None
     n_ok = sum(1 for o in outcomes if o is not None and o.status == "succeeded")
     res: dict[str, Any] = {
         "spec": spec.to_dict(),
@@ -287,8 +391,10 @@ def analyze(spec: StudySpec, design: DesignMatrix, outcomes: Sequence[CaseOutcom
         "n_failed": sum(1 for o in outcomes if o is not None and o.status == "failed"),
         "columns": table_columns(spec), "table": rows,
         "summary": _summary(spec, y),
-        "sobol": _sobol(spec, design, y) if spec.design.type == "sobol" else None,
-        "morris": _morris(spec, design, y) if spec.design.type == "morris" else None,
+        "sobol": sob,
+        "morris": mor,
+        # every index the sample cannot resolve, with the sample size to try (also in each index block)
+        "warnings": [w for blocks in (sob, mor) for b in (blocks or {}).values() for w in b.get("warnings", [])],
         "effects": _effects(spec, design, y),
         "noise": _noise(spec, outcomes, y),
         "failed_cases": [{"case": r["case"], "factors": r["factors"], "run_id": r["run_id"], "error": r["error"]}
