@@ -12,10 +12,8 @@ import socket
 import subprocess
 import sys
 import time
-import urllib.error
 from pathlib import Path
 
-from .client import Http, poll_until_done, problem_text
 
 __all__ = ["register"]
 
@@ -144,69 +142,114 @@ def _load_body(path: str | None) -> dict:
     return json.loads(text)
 
 
-def _bar(status: dict, t0: float) -> str:
-    pr = status["progress"]
-    f = pr["fraction"]
+def _bar(status, t0: float) -> str:
+    pr = status.progress
+    f = pr.fraction
     n = int(30 * f)
-    eta = status.get("eta_seconds")
+    eta = status.eta_seconds
     eta_s = f"eta {eta:4.0f} s" if eta is not None else "eta    ? s"
-    return (f"\r{status['status']:<9} [{'#' * n}{'.' * (30 - n)}] {100 * f:5.1f} % "
-            f"{pr['chunks_done']}/{pr['chunks_total']} chunks, {pr['rovers_done']}/{pr['rovers_total']} rovers, "
+    return (f"\r{status.status:<9} [{'#' * n}{'.' * (30 - n)}] {100 * f:5.1f} % "
+            f"{pr.chunks_done}/{pr.chunks_total} chunks, {pr.rovers_done}/{pr.rovers_total} rovers, "
             f"{time.monotonic() - t0:5.1f} s, {eta_s}")
+
+
+def problem_line(exc) -> str:
+    """``STATUS TITLE: DETAIL`` of a :class:`service.client.ServiceError` (the CLIs' error line)."""
+    if exc.problem is not None:
+        return f"{exc.status} {exc.title}: {exc.detail}"
+    return str(exc)
+
+
+def retry_note(prog: str):
+    """``on_retry`` of the CLIs: one line on stderr per retry (the service is busy or unreachable)."""
+    def note(ev) -> None:
+        print(f"\n{prog}: {ev.reason}; retry {ev.attempt} in {ev.delay_s:.1f} s", file=sys.stderr)
+    return note
 
 
 def _submit(args) -> int:
     from sim_core.metrics.stats import format_table10
 
     try:
+        from .client import Client, ServiceError, ServiceUnreachable, WaitTimeout
+    except ImportError as exc:  # the client needs the service extra (httpx, pydantic)
+        print(f"tumbleweed submit: needs the service extra ({exc.name} is missing): "
+              f"pip install 'tumbleweed-swarm[service]'", file=sys.stderr)
+        return 2
+    prog = "tumbleweed submit"
+    try:
         body = _load_body(args.params)
     except (OSError, ValueError) as exc:
-        print(f"tumbleweed submit: cannot read {args.params}: {exc}", file=sys.stderr)
+        print(f"{prog}: cannot read {args.params}: {exc}", file=sys.stderr)
         return 2
-    http = Http(args.url, args.api_key)
-    headers = {"Idempotency-Key": args.idempotency_key} if args.idempotency_key else {}
-    try:
-        code, hdrs, raw = http("POST", "/v1/runs", body, headers)
-    except urllib.error.URLError as exc:
-        print(f"tumbleweed submit: cannot reach {args.url}: {exc.reason}", file=sys.stderr)
-        return 3
-    if code != 202:
-        print(f"tumbleweed submit: rejected: {problem_text(code, raw)}", file=sys.stderr)
-        for e in (json.loads(raw).get("errors") or []) if raw.startswith(b"{") else []:
-            print(f"  {e['field']}: {e['message']}", file=sys.stderr)
-        return 2
-    status = json.loads(raw)
-    location = hdrs.get("Location") or hdrs.get("location") or f"/v1/runs/{status['id']}"
-    print(f"run {status['id']}{' (existing identical run)' if status.get('deduplicated') else ''}", file=sys.stderr)
-    if args.no_wait:
-        print(status["id"])
-        return 0
-    t0 = time.monotonic()
-    rc, status = poll_until_done(http, location, status, render=lambda st: _bar(st, t0), timeout=args.timeout,
-                                 interval=0.5, prog="tumbleweed submit", what="run", long_poll=True,
-                                 cancel_on_interrupt=not status.get("deduplicated") or bool(status.get("read_only")))
-    if rc is not None:
-        return rc
-    sys.stderr.write(_bar(status, t0) + "\n")
-    if status["status"] != "succeeded":
-        err = status.get("error") or {}
-        print(f"tumbleweed submit: run {status['status']}: {err.get('title', '')} {err.get('detail', '')}", file=sys.stderr)
-        return 1
-    code, _h, raw = http("GET", location + "/result")
-    if code != 200:
-        print(f"tumbleweed submit: {problem_text(code, raw)}", file=sys.stderr)
-        return 1
-    result = json.loads(raw)
-    print(format_table10(result["statistics"]))
-    for name, url in result["artifacts"].items():
-        print(f"{name}: {url}")
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "result.json").write_text(json.dumps(result, indent=1))
-        for name, url in result["artifacts"].items():
-            code, _h, raw = http("GET", url)
-            if code == 200:
-                (out / {"trajectories": "trajectories.nc", "map": "map.png"}.get(name, name)).write_bytes(raw)
-        print(f"products in {out}", file=sys.stderr)
+    with Client(args.url, args.api_key or None, on_retry=retry_note(prog)) as tw:
+        try:  # a retried POST carries the same Idempotency-Key: it never starts a second run
+            status = tw.submit(body, idempotency_key=args.idempotency_key)
+        except ServiceUnreachable as exc:
+            print(f"{prog}: cannot reach {args.url}: {exc.reason}", file=sys.stderr)
+            return 3
+        except ServiceError as exc:
+            print(f"{prog}: rejected: {problem_line(exc)}", file=sys.stderr)
+            for e in exc.errors:
+                print(f"  {e.field}: {e.message}", file=sys.stderr)
+            return 2
+        print(f"run {status.id}{' (existing identical run)' if status.deduplicated else ''}", file=sys.stderr)
+        if args.no_wait:
+            print(status.id)
+            return 0
+        t0 = time.monotonic()
+        # an identical run this invocation did not create is left running on Ctrl-C (unless it is
+        # another team's: then DELETE only withdraws our interest)
+        cancel_on_interrupt = not status.deduplicated or status.read_only
+        last = [status]
+
+        def progress(st) -> None:
+            last[0] = st
+            sys.stderr.write(_bar(st, t0))
+            sys.stderr.flush()
+
+        try:
+            status = tw.wait(status, timeout=args.timeout, on_progress=progress, poll=0.5)
+        except WaitTimeout as exc:
+            print(f"\n{prog}: still {exc.last.status} after {args.timeout:g} s", file=sys.stderr)
+            return 4
+        except ServiceError as exc:
+            print(f"\n{prog}: {problem_line(exc)}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            st = last[0]
+            if not cancel_on_interrupt:
+                print(f"\n{prog}: left run {st.id} running (not created by this submission)", file=sys.stderr)
+                return 130
+            try:
+                tw.cancel(st.id)
+            except ServiceError:
+                pass
+            print(f"\n{prog}: {'withdrew from' if st.read_only else 'canceled'} run {st.id}", file=sys.stderr)
+            return 130
+        sys.stderr.write("\n")
+        if status.status != "succeeded":
+            err = status.error
+            print(f"{prog}: run {status.status}: {err.title if err else ''} {(err.detail or '') if err else ''}",
+                  file=sys.stderr)
+            return 1
+        try:
+            result = tw.result(status)
+        except ServiceError as exc:
+            print(f"{prog}: {problem_line(exc)}", file=sys.stderr)
+            return 1
+        res = result.model_dump(mode="json", exclude_unset=True)  # the JSON the service sent
+        print(format_table10(res["statistics"]))
+        for name, url in result.artifacts.items():
+            print(f"{name}: {url}")
+        if args.out:
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "result.json").write_text(json.dumps(res, indent=1))
+            for name in result.artifacts:
+                try:  # streamed to a temp file and renamed: never half a product on disk
+                    tw.download(result, name, out)
+                except (ServiceError, ValueError):
+                    pass  # a product the server no longer stores (or one this client does not know)
+            print(f"products in {out}", file=sys.stderr)
     return 0

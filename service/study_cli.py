@@ -10,7 +10,6 @@ import json
 import os
 import sys
 import time
-import urllib.error
 from pathlib import Path
 
 __all__ = ["register"]
@@ -134,62 +133,85 @@ def _local(spec_raw: dict, out: str | None, rows: int = 40) -> int:
 
 
 def _study(args) -> int:
-    from .client import Http, poll_until_done, problem_text
-
+    prog = "tumbleweed study"
     try:
         raw = _load(args.spec)
     except (OSError, ValueError) as exc:
-        print(f"tumbleweed study: cannot read {args.spec}: {exc}", file=sys.stderr)
+        print(f"{prog}: cannot read {args.spec}: {exc}", file=sys.stderr)
         return 2
     if args.local:
         return _local(raw, args.out, args.rows)
-    http = Http(args.url, args.api_key)
     try:
-        code, hdrs, body = http("POST", "/v1/studies", raw)
-    except urllib.error.URLError as exc:
-        print(f"tumbleweed study: cannot reach {args.url}: {exc.reason}", file=sys.stderr)
-        return 3
-    if code != 202:
-        print(f"tumbleweed study: rejected: {problem_text(code, body)}", file=sys.stderr)
+        from .cli import problem_line, retry_note
+        from .client import Client, ServiceError, ServiceUnreachable, WaitTimeout
+    except ImportError as exc:  # the client needs the service extra (httpx, pydantic)
+        print(f"{prog}: needs the service extra ({exc.name} is missing): pip install 'tumbleweed-swarm[service]' "
+              f"(or --local)", file=sys.stderr)
         return 2
-    status = json.loads(body)
-    location = hdrs.get("Location") or hdrs.get("location") or f"/v1/studies/{status['id']}"
-    print(f"study {status['id']}: {status['progress']['cases_total']} cases", file=sys.stderr)
-    if args.no_wait:
-        print(status["id"])
-        return 0
-    t0 = time.monotonic()
+    with Client(args.url, args.api_key or None, on_retry=retry_note(prog)) as tw:
+        try:
+            status = tw.study(raw, wait=False)
+        except ServiceUnreachable as exc:
+            print(f"{prog}: cannot reach {args.url}: {exc.reason}", file=sys.stderr)
+            return 3
+        except ServiceError as exc:
+            print(f"{prog}: rejected: {problem_line(exc)}", file=sys.stderr)
+            return 2
+        print(f"study {status.id}: {status.progress.cases_total} cases", file=sys.stderr)
+        if args.no_wait:
+            print(status.id)
+            return 0
+        t0 = time.monotonic()
+        last = [status]
 
-    def render(st) -> str:
-        p = st["progress"]
-        return (f"\r{st['status']:<9} {100 * p['fraction']:5.1f} %  {p['cases_succeeded']} ok, "
-                f"{p['cases_failed']} failed, {p['cases_in_flight']} running, {p['cases_cached']} cached, "
-                f"{time.monotonic() - t0:6.1f} s")
+        def render(st) -> None:
+            last[0] = st
+            if st.status in ("succeeded", "failed", "canceled"):
+                return  # as before: the bar shows the job under way, the summary its end
+            p = st.progress
+            sys.stderr.write(f"\r{st.status:<9} {100 * p.fraction:5.1f} %  {p.cases_succeeded} ok, "
+                             f"{p.cases_failed} failed, {p.cases_in_flight} running, {p.cases_cached} cached, "
+                             f"{time.monotonic() - t0:6.1f} s")
+            sys.stderr.flush()
 
-    rc, status = poll_until_done(http, location, status, render=render, timeout=args.timeout, interval=1.0,
-                                 prog="tumbleweed study", what="study")
-    if rc is not None:
-        return rc
-    sys.stderr.write("\n")
-    if status["status"] != "succeeded":
-        err = status.get("error") or {}
-        print(f"tumbleweed study: {status['status']}: {err.get('detail', '')}", file=sys.stderr)
-        return 1
-    code, _h, body = http("GET", location + "/result")
-    if code != 200:
-        print(f"tumbleweed study: {problem_text(code, body)}", file=sys.stderr)
-        return 1
-    res = json.loads(body)
-    _print_summary(res, args.rows)
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "result.json").write_text(json.dumps(res, indent=1))
-        for name, url in res["artifacts"].items():
-            if name == "result.json":
-                continue
-            code, _h, data = http("GET", url)
-            if code == 200:
-                (out / name).write_bytes(data)
-        print(f"result, table and plots in {out}", file=sys.stderr)
+        try:
+            status = tw.wait_study(status, timeout=args.timeout, on_progress=render, poll=1.0)
+        except WaitTimeout as exc:
+            print(f"\n{prog}: still {exc.last.status} after {args.timeout:g} s", file=sys.stderr)
+            return 4
+        except ServiceError as exc:
+            print(f"\n{prog}: {problem_line(exc)}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            st = last[0]
+            try:
+                tw.cancel_study(st.id)
+            except ServiceError:
+                pass
+            print(f"\n{prog}: canceled study {st.id}", file=sys.stderr)
+            return 130
+        sys.stderr.write("\n")
+        if status.status != "succeeded":
+            err = status.error
+            print(f"{prog}: {status.status}: {(err.detail or '') if err else ''}", file=sys.stderr)
+            return 1
+        try:
+            result = tw.study_result(status)
+        except ServiceError as exc:
+            print(f"{prog}: {problem_line(exc)}", file=sys.stderr)
+            return 1
+        res = result.model_dump(mode="json", exclude_unset=True)  # the JSON the service sent
+        _print_summary(res, args.rows)
+        if args.out:
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "result.json").write_text(json.dumps(res, indent=1))
+            for name in result.artifacts:
+                if name == "result.json":
+                    continue
+                try:  # streamed to a temp file and renamed: never half a file on disk
+                    tw.download(result, name, out / name)
+                except ServiceError:
+                    pass  # as before: a missing plot does not fail the study
+            print(f"result, table and plots in {out}", file=sys.stderr)
     return 0
