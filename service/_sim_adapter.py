@@ -2,22 +2,19 @@
 
 Chunk results cross process boundaries in two parts: the per-rover arrays as JSON in Redis
 (floats round-trip exactly through ``repr``) and the (n, n_obs) float32 track arrays, with the
-chunk's mission-metric partials, as a compressed ``.npz`` file per chunk in the shared artifacts
-directory, written atomically.
+chunk's mission-metric partials, as a compressed ``.npz`` object per chunk in the artifact store
+(:mod:`service.artifacts`: a local directory or an object store), written whole.
 Tracks are ~1.7 MB per 100 rovers x 80 sols; Redis memory stays small and bounded.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import hashlib
+import io
 import json
 import math
-import os
-import tempfile
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,7 +24,7 @@ from sim_core.constants import SOL_S
 from sim_core.params import Environment, SimulationParams, from_dict, to_dict
 
 __all__ = ["canonical", "data_version", "dedup_key", "plan_chunks", "expected_rover_sols", "chunk_payload",
-           "write_tracks", "read_tracks", "chunk_metrics_partial", "merge_partials", "result_from_chunk",
+           "tracks_bytes", "tracks_from_bytes", "chunk_metrics_partial", "merge_partials", "result_from_chunk",
            "partial_statistics", "chunk_summary", "PARTIAL_QUANTITIES", "precision_response", "round_params"]
 
 _SCALARS = ("rover_steps", "wall_time_s", "completed", "provenance", "params")
@@ -111,27 +108,12 @@ def expected_rover_sols(p: SimulationParams) -> float:
 
 
 def chunk_payload(res) -> dict[str, Any]:
-    """JSON-able per-rover part of a chunk result (tracks go to :func:`write_tracks`)."""
+    """JSON-able per-rover part of a chunk result (tracks go to :func:`tracks_bytes`)."""
     per_rover, _ = _array_fields(res)
     d: dict[str, Any] = {"arrays": {k: [str(getattr(res, k).dtype), getattr(res, k).tolist()] for k in per_rover}}
     d.update(rover_steps=int(res.rover_steps), wall_time_s=float(res.wall_time_s), provenance=res.provenance,
              n_obs=int(res.time_s.size))
     return d
-
-
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)  # a redelivered chunk writes identical bytes: replacing is harmless
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 #: Prefix of the metric-partial arrays stored in a chunk's .npz beside its tracks.
@@ -148,19 +130,22 @@ def chunk_metrics_partial(res, climate) -> dict[str, np.ndarray] | None:
     return partial_to_arrays(metrics_partial(res, climate))
 
 
-def write_tracks(path: Path, res, partial: dict[str, np.ndarray] | None = None) -> None:
-    """Tracks (and the chunk's metric partial) as one compressed .npz, written atomically."""
+def tracks_bytes(res, partial: dict[str, np.ndarray] | None = None) -> bytes:
+    """Tracks (and the chunk's metric partial) as one compressed .npz, in memory: the artifact
+    store writes it whole (:mod:`service.artifacts`)."""
     _, bulk = _array_fields(res)
     arrays = {k: getattr(res, k) for k in bulk}
     arrays.update({_PARTIAL_PREFIX + k: v for k, v in (partial or {}).items()})
-    _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
 
 
-def read_tracks(path: Path) -> tuple[dict[str, np.ndarray], dict | None]:
-    """(tracks, metrics partial or None) of a chunk file."""
+def tracks_from_bytes(data: bytes) -> tuple[dict[str, np.ndarray], dict | None]:
+    """(tracks, metrics partial or None) of a chunk's .npz bytes."""
     from sim_core.metrics.mission import partial_from_arrays
 
-    with np.load(path) as z:
+    with np.load(io.BytesIO(data)) as z:
         tracks = {k: z[k] for k in z.files if not k.startswith(_PARTIAL_PREFIX)}
         flat = {k[len(_PARTIAL_PREFIX):]: z[k] for k in z.files if k.startswith(_PARTIAL_PREFIX)}
     return tracks, (partial_from_arrays(flat) if flat else None)

@@ -72,7 +72,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     from .worker import make_celery
 
     app.state.settings = settings
-    app.state.store = RunStore(settings.redis_url, settings.key_prefix, settings.run_ttl_s)
+    app.state.store = RunStore.from_settings(settings)
     app.state.queue = RunQueue(make_celery(settings), settings.queue)
     install_problem_handlers(app)
     app.include_router(health.router)

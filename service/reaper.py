@@ -23,10 +23,8 @@ and a second copy of a chunk whose lease is held returns at once.
 from __future__ import annotations
 
 import logging
-import shutil
 import threading
 import time
-from pathlib import Path
 
 from .models import TERMINAL
 from .store import RunStore
@@ -100,23 +98,22 @@ def reap_once(st: RunStore, queue, settings) -> dict[str, int]:
     return done
 
 
-def _dir_bytes(path: Path) -> int:
-    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
-
-
 def sweep_retention(st: RunStore, settings, now: float | None = None) -> int:
-    """Trim the run list and artifacts of expired runs; enforce the disk budget. Returns runs removed."""
+    """Trim the run list and artifacts of expired runs; enforce the storage budget (in the artifact
+    store, whichever backend). Returns runs removed."""
+    from .artifacts import run_key
+
     now = time.time() if now is None else now
-    root = Path(settings.artifacts_dir) / "runs"
+    store = settings.artifact_store()
     removed = 0
     for run_id in st.expired_ids(now - settings.run_ttl_s):
-        if not st.exists(run_id):  # the record expired: the list entry and the files follow it
+        if not st.exists(run_id):  # the record expired: the list entry and the objects follow it
             st.unlist(run_id)
-            shutil.rmtree(root / run_id, ignore_errors=True)
+            store.delete_prefix(run_key(run_id))
             removed += 1
     budget = settings.artifacts_budget_bytes
-    if budget and root.is_dir():
-        sizes = {p.name: _dir_bytes(p) for p in root.iterdir() if p.is_dir()}
+    if budget:
+        sizes = store.usage("runs")
         total = sum(sizes.values())
         for run_id in st.oldest():  # oldest first
             if total <= budget:
@@ -127,7 +124,7 @@ def sweep_retention(st: RunStore, settings, now: float | None = None) -> int:
             if rec is not None and rec["status"] not in TERMINAL:
                 continue
             st.purge(run_id)
-            shutil.rmtree(root / run_id, ignore_errors=True)
+            store.delete_prefix(run_key(run_id))
             total -= sizes.pop(run_id)
             removed += 1
     return removed

@@ -105,15 +105,21 @@ def json_safe(obj: Any) -> Any:
 
 
 class RunStore:
-    def __init__(self, url: str, prefix: str = "tw", ttl_s: int = 30 * 86400, client: redis.Redis | None = None):
+    def __init__(self, url: str, prefix: str = "tw", ttl_s: int = 30 * 86400, client: redis.Redis | None = None,
+                 **redis_kwargs):
+        # redis_kwargs: TLS options of a rediss:// URL (Settings.redis_kwargs); password/ACL user ride in the URL
         self.r = client or redis.Redis.from_url(url, decode_responses=True, socket_timeout=10, socket_connect_timeout=5,
-                                                health_check_interval=30)
+                                                health_check_interval=30, **redis_kwargs)
         self.p = prefix
         self.ttl = ttl_s
         self._transition = self.r.register_script(_TRANSITION)
         self._lease_renew = self.r.register_script(_LEASE_RENEW)
         self._lease_release = self.r.register_script(_LEASE_RELEASE)
         self._extend = self.r.register_script(_EXTEND)
+
+    @classmethod
+    def from_settings(cls, settings) -> "RunStore":
+        return cls(settings.redis_url, settings.key_prefix, settings.run_ttl_s, **settings.redis_kwargs())
 
     # ------------------------------------------------------------------ keys
     def k(self, *parts: str) -> str:
@@ -130,7 +136,7 @@ class RunStore:
     # ------------------------------------------------------------------ create / read
     def create(self, *, owner: str, params: dict, chunks: list[tuple[int, int]], dedup_key: str,
                rover_sols_total: float, run_id: str | None = None, labels: dict | None = None,
-               rover_steps_total: float = 0.0) -> str:
+               rover_steps_total: float = 0.0, data_version: str | None = None) -> str:
         run_id = run_id or uuid.uuid4().hex
         now = time.time()
         rec = {"id": run_id, "owner": owner, "status": "queued", "target_status": "succeeded",
@@ -138,6 +144,8 @@ class RunStore:
                "dedup_key": dedup_key, "rover_sols_total": repr(float(rover_sols_total)),
                "rover_steps_total": repr(float(rover_steps_total)),
                "created_at": repr(now), "updated_at": repr(now), "labels": json.dumps(labels or {}, sort_keys=True)}
+        if data_version:  # terrain + climate checksum the API saw: every worker must compute on the same data
+            rec["data_version"] = data_version
         pipe = self.r.pipeline()
         pipe.hset(self.run_key(run_id), mapping=rec)
         pipe.expire(self.run_key(run_id), self.ttl)

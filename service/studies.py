@@ -43,7 +43,7 @@ from .core.config import get_settings
 from .store import json_safe
 from .worker import celery_app
 
-__all__ = ["status_text", "ensure_plots", "StudyStore", "advance", "study_advance", "study_dir", "STUDY_TERMINAL", "TICK_S", "build_outcomes"]
+__all__ = ["status_text", "ensure_plots", "StudyStore", "advance", "study_advance", "STUDY_TERMINAL", "TICK_S", "build_outcomes"]
 
 log = logging.getLogger(__name__)
 
@@ -65,8 +65,16 @@ def status_text(status: str, n_cases: int, counts: dict[str, int]) -> str:
     return text
 
 
-def study_dir(artifacts_dir: str | Path, study_id: str) -> Path:
-    return Path(artifacts_dir) / "studies" / study_id
+def _put_outputs(store, study_id: str, write) -> None:
+    """Run sim_core's writer ``write(dir)`` in a private temporary directory and put its files into
+    the artifact store under ``studies/<id>/`` (each object whole)."""
+    import tempfile
+
+    from .artifacts import study_key
+
+    with tempfile.TemporaryDirectory(prefix=f"tw-study-{study_id[:8]}-") as d:
+        write(Path(d))
+        store.put_dir(study_key(study_id), d)
 
 
 class StudyStore:
@@ -391,11 +399,10 @@ def build_outcomes(ss: StudyStore, study_id: str, n: int) -> list[CaseOutcome | 
 
 
 def _finish(ss: StudyStore, study_id: str, spec: StudySpec, design: DesignMatrix) -> None:
-    settings = get_settings()
     try:
         result = analyze(spec, design, build_outcomes(ss, study_id, len(design)))
         # the plots are drawn on their first request (ensure_plots): the study ends without matplotlib
-        write_outputs(result, spec, study_dir(settings.artifacts_dir, study_id), plots=False)
+        _put_outputs(get_settings().artifact_store(), study_id, lambda d: write_outputs(result, spec, d, plots=False))
         stored = {k: v for k, v in result.items() if k not in ("table", "columns", "spec")}
         ss.finish(study_id, "succeeded", result=stored)
     except Exception as exc:  # noqa: BLE001
@@ -405,17 +412,20 @@ def _finish(ss: StudyStore, study_id: str, spec: StudySpec, design: DesignMatrix
                                              "detail": f"{type(exc).__name__}: {exc}"})
 
 
-def ensure_plots(ss: StudyStore, study_id: str, artifacts_dir: str | Path) -> Path:
-    """Draw a succeeded study's PNGs if they are not there yet (first request); the study directory.
+def ensure_plots(ss: StudyStore, study_id: str, store) -> None:
+    """Draw a succeeded study's PNGs if they are not in the store yet (first request).
 
     The figures come from the stored result.json (written when the study ended), so every request
-    sees the same plots; files are written atomically, so two concurrent first requests are harmless."""
+    sees the same plots; objects are written whole, so two concurrent first requests are harmless."""
     from sim_core.studies import PLOT_FILES, write_plots
 
-    out = study_dir(artifacts_dir, study_id)
-    if not all((out / name).is_file() for name in PLOT_FILES) and (out / "result.json").is_file():
-        write_plots(json.loads((out / "result.json").read_text(encoding="utf-8")), out)
-    return out
+    from .artifacts import study_key
+
+    have = store.list(study_key(study_id))
+    if all(name in have for name in PLOT_FILES) or "result.json" not in have:
+        return
+    result = json.loads(store.get(study_key(study_id, "result.json")).decode("utf-8"))
+    _put_outputs(store, study_id, lambda d: write_plots(result, d))
 
 
 def cancel(ss: StudyStore, run_store, study_id: str) -> bool:

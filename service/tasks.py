@@ -23,8 +23,10 @@ the final rover count.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
+import tempfile
 import time
 import uuid
 from pathlib import Path
@@ -33,6 +35,7 @@ import redis
 
 from celery.exceptions import SoftTimeLimitExceeded
 
+from .artifacts import StoreUnavailable, run_key
 from .core.config import get_settings
 from .models import TERMINAL
 from .store import RunStore
@@ -47,12 +50,27 @@ def store() -> RunStore:
     global _store
     if _store is None:
         s = get_settings()
-        _store = RunStore(s.redis_url, s.key_prefix, s.run_ttl_s)
+        _store = RunStore.from_settings(s)
     return _store
 
 
-def run_dir(run_id: str) -> Path:
-    return Path(get_settings().artifacts_dir) / "runs" / run_id
+def artifacts():
+    """This process's artifact store (:mod:`service.artifacts`): the only place chunk tracks and
+    products are read or written."""
+    return get_settings().artifact_store()
+
+
+def chunk_key(run_id: str, index: int) -> str:
+    return run_key(run_id, "chunks", f"{index:05d}.npz")
+
+
+@contextlib.contextmanager
+def _products_dir(run_id: str):
+    """A private temporary directory for sim_core's product writers; its files are then put into the
+    store under ``runs/<id>/`` (each object whole), and the directory removed."""
+    with tempfile.TemporaryDirectory(prefix=f"tw-{run_id[:8]}-") as d:
+        yield Path(d)
+        artifacts().put_dir(run_key(run_id), d)
 
 
 def problem(title: str, detail: str, status: int = 500, kind: str = "run-failed") -> dict:
@@ -132,6 +150,11 @@ def _leased_chunk(self, st, settings, rec, run_id, index, token) -> str:
     if st.cancel_requested(run_id):
         st.transition(run_id, "canceled")
         return "canceled"
+    mismatch = _data_mismatch(rec, from_dict(rec["params"]).environment)
+    if mismatch:
+        st.transition(run_id, "failed", error=problem("Worker data differ", f"chunk {index} refused by worker "
+                      f"{self.request.hostname}: {mismatch}", kind="data-mismatch"))
+        return "data mismatch"
     st.transition(run_id, "running")
     start, stop = rec["chunks"][index]
     # a precision run's chunk runs with its round's rover count (that round's time axis)
@@ -184,7 +207,8 @@ def _leased_chunk(self, st, settings, rec, run_id, index, token) -> str:
         from sim_core.environment.build import build_environment
 
         _, climate = build_environment(params.environment, params.rover.radius_m)
-        sa.write_tracks(run_dir(run_id) / "chunks" / f"{index:05d}.npz", res, sa.chunk_metrics_partial(res, climate))
+        # whole or not at all: the aggregation never reads a half-written chunk (retried through an outage)
+        artifacts().put(chunk_key(run_id, index), sa.tracks_bytes(res, sa.chunk_metrics_partial(res, climate)))
         payload = sa.chunk_payload(res)
         payload["worker"] = self.request.hostname  # who computed it (diagnostics; tests check sharing)
         payload["attempt"] = attempts
@@ -203,12 +227,37 @@ def _leased_chunk(self, st, settings, rec, run_id, index, token) -> str:
         return "time limit"
     except redis.RedisError:
         raise
+    except StoreUnavailable as exc:  # past the retry window: the run fails naming the store
+        log.error("chunk %s/%d: %s", run_id, index, exc)
+        st.transition(run_id, "failed", error=problem("Artifact store unavailable", f"chunk {index}: {exc}",
+                                                      status=503, kind="store-unavailable"))
+        return "store unavailable"
     except Exception as exc:  # noqa: BLE001 - any kernel error fails the run with its message
         log.exception("chunk %s/%d failed", run_id, index)
         st.transition(run_id, "failed", error=problem("Simulation failed", f"chunk {index}: {type(exc).__name__}: {exc}"))
         return "failed"
     _maybe_aggregate(run_id)
     return "ok"
+
+
+def _data_mismatch(rec: dict, env) -> str | None:
+    """Why this worker must not compute the run (its terrain/climate data differ from what the API
+    saw at submission: another MCD directory or MEGDR at the same path), or None."""
+    want = rec.get("data_version")
+    if not want:
+        return None  # a record from before data versions were recorded
+    from . import _sim_adapter as sa
+
+    try:
+        have = sa.data_version(env)
+    except Exception as exc:  # noqa: BLE001 - e.g. the MCD directory is not on this host
+        return f"it cannot load the run's terrain/climate data ({type(exc).__name__}: {exc})"
+    if have == want:
+        return None
+    where = ", ".join(f"{k}={v}" for k, v in (("environment.terrain", getattr(env, "terrain", None)),
+                                              ("environment.mcd_dir", getattr(env, "mcd_dir", None))) if v)
+    return (f"its terrain/climate data (checksum {have[:12]}) differ from the API's ({want[:12]})"
+            f"{' for ' + where if where else ''}; every worker host needs the same data files at the configured paths")
 
 
 def _precision_decided(rec: dict) -> bool:
@@ -312,7 +361,7 @@ def _merged_run(run_id: str, rec: dict, payloads: dict):
     params = from_dict(rec["params"])
     parts, partials = [], []
     for i in range(len(rec["chunks"])):
-        tracks, partial = sa.read_tracks(run_dir(run_id) / "chunks" / f"{i:05d}.npz")
+        tracks, partial = sa.tracks_from_bytes(artifacts().get(chunk_key(run_id, i)))
         parts.append(sa.result_from_chunk(params, payloads[i], tracks))
         partials.append(partial)
     # the rounds of a precision run have growing time axes: earlier rounds' tracks are NaN-padded
@@ -334,7 +383,8 @@ def _render(run_id: str, rec: dict, payloads: dict, host: str) -> None:
     terrain, _ = build_environment(params.environment, params.rover.radius_m)
     coverage = merge_coverage([p["coverage"] for p in partials]) \
         if partials and all(p is not None and "coverage" in p for p in partials) else None
-    save_map_products(merged, run_dir(run_id), terrain, coverage)
+    with _products_dir(run_id) as d:
+        save_map_products(merged, d, terrain, coverage)
     store().finish_part_done(run_id, "maps", {"worker": host, "started_at": t_epoch,
                                               "wall_time_s": time.perf_counter() - t})
 
@@ -411,7 +461,8 @@ def aggregate(self, run_id: str) -> str:
             _, climate = build_environment(params.environment, params.rover.radius_m)
             partial = sa.merge_partials(partials)
             metrics = sa.mission_metrics(merged, climate, partial)  # once: stats.json and the result share it
-            save_summary_products(merged, run_dir(run_id), climate=climate, metrics=metrics or None)
+            with _products_dir(run_id) as d:
+                save_summary_products(merged, d, climate=climate, metrics=metrics or None)
             # enough to reproduce the run exactly: code, data identities, chunking, who ran what
             provenance = {**merged.provenance, "code_commit": sa.code_commit(),
                           "climate_sha256": climate.checksum(), "data_version": sa.data_version(params.environment),

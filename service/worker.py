@@ -47,6 +47,11 @@ def make_celery(settings: Settings) -> Celery:
         task_default_queue=settings.queue,
         worker_hijack_root_logger=False,
     )
+    # rediss:// (TLS) for broker and backend: Celery wants the certificate policy spelt out
+    if settings.celery_ssl(settings.broker):
+        capp.conf.broker_use_ssl = settings.celery_ssl(settings.broker)
+    if settings.celery_ssl(settings.backend):
+        capp.conf.redis_backend_use_ssl = settings.celery_ssl(settings.backend)
     capp.conf.tumbleweed_settings = settings
     return capp
 
@@ -64,7 +69,7 @@ def _start_reaper(sender=None, **_kw) -> None:
     from .store import RunStore
 
     settings = get_settings()
-    st = RunStore(settings.redis_url, settings.key_prefix, settings.run_ttl_s)
+    st = RunStore.from_settings(settings)
     start_reaper(st, RunQueue(celery_app, settings.queue), settings, name="tumbleweed-reaper")
     log.info("reaper started (every %.1f s, lease %.1f s)", settings.reaper_interval_s, settings.lease_ttl_s)
 

@@ -10,6 +10,7 @@ import json
 import pytest
 
 from service import tasks
+from service.artifacts import run_key
 from service.core import config
 
 BODY = {"mission": {"n_rovers": 6, "duration_sols": 1.5}, "seed": 11}
@@ -34,7 +35,7 @@ def _run_chunks(api, body) -> str:
 
 
 def _products(run_id: str) -> set[str]:
-    return {p.name for p in tasks.run_dir(run_id).iterdir() if p.is_file()}
+    return {k for k in tasks.artifacts().list(run_key(run_id)) if "/" not in k}  # chunk objects excluded
 
 
 def test_maps_then_summary(finish_env, api):
@@ -47,7 +48,7 @@ def test_maps_then_summary(finish_env, api):
     assert rec["status"] == "succeeded"
     assert set(rec["result"]["provenance"]["finish"]) == {"summary", "maps"}
     assert {"stats.json", "trajectories.nc", "map.png", "coverage.png", "plots.png"} <= _products(run_id)
-    stats = json.loads((tasks.run_dir(run_id) / "stats.json").read_text())
+    stats = json.loads(tasks.artifacts().get(run_key(run_id, "stats.json")))
     assert stats["statistics"] == rec["result"]["statistics"]
 
 

@@ -72,7 +72,7 @@ def test_study_end_to_end_on_workers(client, worker_settings):
     assert art.status_code == 200 and art.text == text.text
     for name in ("sensitivity.png", "tornado.png", "scatter.png"):
         png = client.get(res["artifacts"][name])
-        assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n", (name, png.text[:500])
 
     # second study: two cases identical to the first study's (run cache), one out of bounds, one new
     second = {"base": BASE, "execution": "runs",

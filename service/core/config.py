@@ -21,7 +21,19 @@ class Settings(BaseSettings):
     result_backend: str | None = Field(None, description="Celery result backend; defaults to redis_url")
     key_prefix: str = Field("tw", description="prefix of the service's own Redis keys")
     queue: str = Field("tumbleweed", description="Celery queue the chunk tasks go to")
-    artifacts_dir: Path = Field(Path("artifacts"), description="shared directory (docker volume) for chunk tracks and products")
+    artifacts_dir: Path = Field(Path("artifacts"), description="local directory for chunk tracks and products when "
+                                "artifacts_url is not set (every process must see it: one host or a shared volume)")
+    artifacts_url: str | None = Field(None, description="the artifact store: file:///path or s3://bucket/prefix (S3 "
+                                      "endpoint and credentials from AWS_ENDPOINT_URL, AWS_ACCESS_KEY_ID, ...); "
+                                      "default file://<artifacts_dir>")
+    store_retry_s: float = Field(120.0, gt=0, description="how long a store operation is retried through an outage "
+                                 "before the run fails with an error naming the store [s]")
+    artifacts_presign_s: float = Field(0.0, ge=0, description="object stores: downloads redirect (307) to a presigned "
+                                       "URL valid this long; 0 = stream through the API [s]")
+    redis_ca_file: str | None = Field(None, description="CA bundle that signs the Redis server's certificate "
+                                      "(rediss:// URLs); default: the system's trust store")
+    log_format: str = Field("text", pattern="^(text|json)$", description="log lines as text or as one JSON object "
+                            "each (with run_id and chunk where known)")
 
     api_key: str | None = Field(None, description="when set, every endpoint except health needs X-API-Key")
     api_keys: str | None = Field(None, description="named team keys 'alice:key1,bob:key2': the name becomes the run "
@@ -102,6 +114,36 @@ class Settings(BaseSettings):
     @property
     def admins(self) -> frozenset[str]:
         return frozenset(x.strip() for x in (self.admin_owners or "").split(",") if x.strip())
+
+    @property
+    def artifacts(self) -> str:
+        """The artifact store URL (``artifacts_url`` or the local ``artifacts_dir``)."""
+        return self.artifacts_url or Path(self.artifacts_dir).resolve().as_uri()
+
+    def artifact_store(self):
+        from ..artifacts import open_store
+
+        return open_store(self.artifacts, retry_s=self.store_retry_s)
+
+    def redis_kwargs(self) -> dict:
+        """TLS options for redis-py clients of a ``rediss://`` URL (password/ACL user ride in the URL)."""
+        if not self.redis_url.startswith("rediss://"):
+            return {}
+        kw: dict = {"ssl_cert_reqs": "required"}
+        if self.redis_ca_file:
+            kw["ssl_ca_certs"] = self.redis_ca_file
+        return kw
+
+    def celery_ssl(self, url: str) -> dict | None:
+        """``broker_use_ssl`` / ``redis_backend_use_ssl`` for a ``rediss://`` URL (Celery needs it spelt out)."""
+        if not url.startswith("rediss://"):
+            return None
+        import ssl
+
+        d: dict = {"ssl_cert_reqs": ssl.CERT_REQUIRED}
+        if self.redis_ca_file:
+            d["ssl_ca_certs"] = self.redis_ca_file
+        return d
 
     @property
     def broker(self) -> str:

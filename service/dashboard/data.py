@@ -500,13 +500,15 @@ def partial_rows(partial: dict[str, Any]) -> list[dict[str, Any]]:
     return rows
 
 
-def files_of(artifacts_dir: str | os.PathLike, run_id: str) -> list[dict[str, Any]]:
-    """The run's product files (chunk track files excluded)."""
-    d = Path(artifacts_dir) / "runs" / run_id
-    if not d.is_dir():
-        return []
-    return [{"name": p.name, "bytes": p.stat().st_size} for p in sorted(d.iterdir())
-            if p.is_file() and not p.name.startswith(".")]
+def files_of(store, run_id: str) -> list[dict[str, Any]]:
+    """The run's product files in the artifact store (chunk track objects excluded)."""
+    from ..artifacts import StoreUnavailable, run_key
+
+    try:
+        objs = store.list(run_key(run_id))
+    except StoreUnavailable:
+        return []  # the page still renders; the downloads come back with the store
+    return [{"name": k, "bytes": n} for k, n in sorted(objs.items()) if "/" not in k]
 
 
 # ---------------------------------------------------------------- comparison

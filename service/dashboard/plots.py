@@ -11,7 +11,6 @@ from __future__ import annotations
 import io
 import threading
 from collections import OrderedDict
-from pathlib import Path
 
 import numpy as np
 
@@ -41,7 +40,7 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def _distributions(st: RunStore, rec: dict, _d: Path) -> bytes | None:
+def _distributions(st: RunStore, rec: dict, _store) -> bytes | None:
     payloads = st.chunk_results(rec["id"])
     if not payloads:
         return None
@@ -60,7 +59,7 @@ def _distributions(st: RunStore, rec: dict, _d: Path) -> bytes | None:
     return _png(fig)
 
 
-def _coverage(_st: RunStore, rec: dict, _d: Path) -> bytes | None:
+def _coverage(_st: RunStore, rec: dict, _store) -> bytes | None:
     cov = ((rec.get("result") or {}).get("metrics") or {}).get("coverage") or {}
     vt = cov.get("vs_time") or {}
     t = vt.get("time_sols") or []
@@ -78,13 +77,16 @@ def _coverage(_st: RunStore, rec: dict, _d: Path) -> bytes | None:
     return _png(fig)
 
 
-def _coverage_map(_st: RunStore, rec: dict, d: Path) -> bytes | None:
-    path = d / "trajectories.nc"
-    if not path.is_file():
-        return None
+def _coverage_map(_st: RunStore, rec: dict, store) -> bytes | None:
     import netCDF4
 
-    with netCDF4.Dataset(path) as ds:
+    from ..artifacts import run_key
+
+    try:
+        nc = store.get(run_key(rec["id"], "trajectories.nc"))
+    except FileNotFoundError:
+        return None
+    with netCDF4.Dataset("trajectories.nc", memory=nc) as ds:  # from the store's bytes: no shared disk
         lat = np.ma.filled(ds["lat"][:].astype(float), np.nan).ravel()
         lon = np.ma.filled(ds["lon"][:].astype(float), np.nan).ravel()
     ok = np.isfinite(lat) & np.isfinite(lon)
@@ -122,14 +124,14 @@ def _coverage_map(_st: RunStore, rec: dict, d: Path) -> bytes | None:
 _RENDER = {"distributions": _distributions, "coverage": _coverage, "coverage_map": _coverage_map}
 
 
-def render(st: RunStore, rec: dict, run_dir: Path, name: str) -> bytes | None:
+def render(st: RunStore, rec: dict, store, name: str) -> bytes | None:
     """The PNG of plot ``name`` for a succeeded run (cached: finished runs never change); None if no data."""
     key = (rec["id"], name)
     with _lock:
         if key in _cache:
             _cache.move_to_end(key)
             return _cache[key]
-    png = _RENDER[name](st, rec, run_dir)
+    png = _RENDER[name](st, rec, store)
     with _lock:
         _cache[key] = png
         while len(_cache) > 64:

@@ -19,6 +19,8 @@ from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Redirect
 from jinja2 import Environment, FileSystemLoader, select_autoescape
 
 from ..api.deps import get_owner
+from ..api.downloads import artifact_response
+from ..artifacts import run_key, study_key
 from ..api.problems import ProblemException, problem_body
 from ..models import TERMINAL
 from . import data, plots
@@ -199,7 +201,7 @@ def _run_context(request: Request, rec: dict) -> dict[str, Any]:
             from ..store import json_safe
 
             partial = data.partial_rows(json_safe(sa.partial_statistics(list(summaries.values()))))
-    files = data.files_of(settings.artifacts_dir, rec["id"]) if rec["status"] == "succeeded" else []
+    files = data.files_of(settings.artifact_store(), rec["id"]) if rec["status"] == "succeeded" else []
     avail = {f["name"] for f in files}
     plot_list = []
     if rec["status"] == "succeeded":
@@ -242,13 +244,11 @@ def run_file(request: Request, run_id: str, name: str):
     _owner(request)
     rec = _run(request, run_id)
     settings = request.app.state.settings
-    if name not in {f["name"] for f in data.files_of(settings.artifacts_dir, rec["id"])}:
+    if name not in {f["name"] for f in data.files_of(settings.artifact_store(), rec["id"])}:
         raise ProblemException(404, f"run {run_id} has no file {name!r}", kind="artifact-missing", title="Not found")
-    path = Path(settings.artifacts_dir) / "runs" / run_id / name
-    media = MEDIA.get(path.suffix, "application/octet-stream")
-    inline = path.suffix == ".png"
-    return FileResponse(path, media_type=media, filename=f"{run_id}-{name}",
-                        content_disposition_type="inline" if inline else "attachment")
+    suffix = "." + name.rsplit(".", 1)[-1] if "." in name else ""
+    return artifact_response(request, settings.artifact_store(), run_key(run_id, name),
+                             MEDIA.get(suffix, "application/octet-stream"), f"{run_id}-{name}", inline=suffix == ".png")
 
 
 @router.get("/runs/{run_id}/plots/{name}.png")
@@ -259,7 +259,7 @@ def run_plot(request: Request, run_id: str, name: str):
         raise ProblemException(404, f"no plot {name!r}")
     if rec["status"] != "succeeded":
         raise ProblemException(409, f"run {run_id} is {rec['status']}", kind="run-not-finished", title="Result not available")
-    png = plots.render(request.app.state.store, rec, Path(request.app.state.settings.artifacts_dir) / "runs" / run_id, name)
+    png = plots.render(request.app.state.store, rec, request.app.state.settings.artifact_store(), name)
     if png is None:
         raise ProblemException(404, f"run {run_id} has no data for plot {name!r}", kind="artifact-missing")
     return Response(png, media_type="image/png", headers={"Cache-Control": "private, max-age=3600"})
@@ -338,13 +338,12 @@ def study_file(request: Request, study_id: str, name: str):
     _owner(request)
     v = _study(request, study_id)
     st = request.app.state.store
-    ok = name in STUDY_FILES and v["rec"]["status"] == "succeeded"
-    path = ensure_plots(StudyStore(st.r, st.p, st.ttl), study_id, request.app.state.settings.artifacts_dir) / name \
-        if ok else None
-    if path is None or not path.is_file():
+    if name not in STUDY_FILES or v["rec"]["status"] != "succeeded":
         raise ProblemException(404, f"study {study_id} has no file {name!r}", kind="artifact-missing", title="Not found")
-    return FileResponse(path, media_type=STUDY_FILES[name], filename=f"{study_id}-{name}",
-                        content_disposition_type="inline" if name.endswith(".png") else "attachment")
+    store = request.app.state.settings.artifact_store()
+    ensure_plots(StudyStore(st.r, st.p, st.ttl), study_id, store)
+    return artifact_response(request, store, study_key(study_id, name), STUDY_FILES[name], f"{study_id}-{name}",
+                             inline=name.endswith(".png"), missing=f"study {study_id} has no file {name!r}")
 
 
 # ---------------------------------------------------------------- compare
@@ -381,7 +380,7 @@ def compare_page(request: Request, ids: Ids = [], baseline: Baseline = None):  #
         return _problem_page(request, exc, me)
     rows = [data.run_row(request.app.state.store, r) for r in recs]
     provs = [data.provenance(request.app.state.store, r) for r in recs]
-    files = [{f["name"] for f in data.files_of(request.app.state.settings.artifacts_dir, r["id"])} for r in recs]
+    files = [{f["name"] for f in data.files_of(request.app.state.settings.artifact_store(), r["id"])} for r in recs]
     qs = "ids=" + ",".join(r["id"] for r in recs) + f"&baseline={recs[b]['id']}"
     return _render(request, "compare.html", me=me, runs=rows, cmp=data.compare(recs, b), provs=provs, base=b,
                    has_map=["map.png" in f for f in files], qs=qs)

@@ -14,17 +14,17 @@ import json
 import time
 import uuid
 from datetime import datetime, timezone
-from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Path as PathParam, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from ... import _sim_adapter as sa
+from ...artifacts import StoreUnavailable, run_key
 from ...models import TERMINAL, RunList, RunRequest, RunResult, RunStatus
 from ...store import RunStore, json_safe
+from ..downloads import artifact_response
 from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, cost_problem, require_owner
 from ..problems import ProblemException, problem_responses
 
@@ -243,7 +243,8 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
             st.idempotency_bind(owner, idempotency_key, run_id, fingerprint, settings.idempotency_ttl_s)
 
     try:
-        dkey = sa.dedup_key(canon, sa.data_version(env))
+        dver = sa.data_version(env)
+        dkey = sa.dedup_key(canon, dver)
     except Exception as exc:  # noqa: BLE001 - e.g. an unreadable configured terrain file
         _forget_idem(st, owner, idempotency_key, run_id)
         raise _field_problem("environment", f"cannot load the environment: {type(exc).__name__}") from None
@@ -275,7 +276,7 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
     # rover_steps_total (the key's in-flight budget) holds the worst case; rover_sols_total the plan so far
     st.create(owner=owner, params=canon, chunks=chunks, dedup_key=dkey,
               rover_sols_total=sa.expected_rover_sols(params), run_id=run_id,
-              labels=labels, rover_steps_total=cost.rover_steps)
+              labels=labels, rover_steps_total=cost.rover_steps, data_version=dver)
     if adaptive:
         st.init_precision(run_id, params.mission.n_rovers, chunk_rovers)
     holder = st.claim_dedup(dkey, run_id)
@@ -448,14 +449,15 @@ def unarchive_run(request: Request, run_id: RunId, st: StoreDep, settings: Setti
 @router.post("/{run_id}/purge", status_code=204, summary="Delete a run's record and products now (cancels it first)",
              responses={**problem_responses(401, 403, 404, 422)})
 def purge_run(run_id: RunId, st: StoreDep, settings: SettingsDep, owner: OwnerDep):
-    import shutil
-
     rec = _owned_record(st, run_id, owner, settings, "purge")
     if rec["status"] not in TERMINAL:
         st.request_cancel(run_id)
         st.transition(run_id, "canceled")
     st.purge(run_id)
-    shutil.rmtree(Path(settings.artifacts_dir) / "runs" / run_id, ignore_errors=True)
+    try:
+        settings.artifact_store().delete_prefix(run_key(run_id))
+    except StoreUnavailable:  # the record is gone; the retention sweep removes orphaned objects later
+        log.warning("purge of %s: artifact store unavailable; its objects stay until the store answers", run_id)
     return Response(status_code=204)
 
 
@@ -479,8 +481,11 @@ def get_result(request: Request, run_id: RunId, st: StoreDep, _owner: OwnerDep):
 
 
 @router.get("/{run_id}/artifacts/{name}", summary="Download a product: trajectories (netCDF), map, coverage or plots (PNG)",
-            response_class=FileResponse,
             responses={200: {"content": {"application/x-netcdf": {}, "image/png": {}}, "description": "the file"},
+                       206: {"description": "the requested byte range (Range: bytes=a-b)"},
+                       307: {"description": "redirect to a short-lived presigned URL (artifacts_presign_s > 0)"},
+                       416: {"description": "the range lies outside the file"},
+                       503: {"description": "the artifact store is unavailable (Retry-After)"},
                        **problem_responses(401, 404, 409, 422)})
 def get_artifact(request: Request, run_id: RunId, name: Annotated[str, PathParam(pattern="^(trajectories|map|coverage|plots)$")],
                  st: StoreDep, settings: SettingsDep, _owner: OwnerDep):
@@ -490,7 +495,6 @@ def get_artifact(request: Request, run_id: RunId, name: Annotated[str, PathParam
     if rec["status"] != "succeeded":
         raise ProblemException(409, f"run {run_id} is {rec['status']}", kind="run-not-finished", title="Result not available")
     fname, media = ARTIFACTS[name]
-    path = Path(settings.artifacts_dir) / "runs" / run_id / fname
-    if not path.is_file():
-        raise ProblemException(404, f"{name} of run {run_id} is no longer stored", kind="artifact-missing")
-    return FileResponse(path, media_type=media, filename=f"{run_id}-{fname}")
+    return artifact_response(request, settings.artifact_store(), run_key(run_id, fname), media, f"{run_id}-{fname}",
+                             presign_s=settings.artifacts_presign_s,
+                             missing=f"{name} of run {run_id} is no longer stored")

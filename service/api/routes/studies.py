@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import time
 from datetime import datetime, timezone
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Path as PathParam, Query, Request, Response
-from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from ...models import Problem, RunStatus, StudyBaseParameters
 from ... import studies as S
+from ...artifacts import StoreUnavailable, study_key
+from ..downloads import artifact_response
 from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, check_study_cost, require_owner
 from ..problems import ProblemException, problem_responses
 
@@ -340,18 +340,23 @@ def get_study_result(request: Request, study_id: StudyId, st: StoreDep, settings
 
 
 @router.get("/{study_id}/artifacts/{name}", summary="Download the table (CSV), the result (JSON) or a plot (PNG)",
-            response_class=FileResponse,
             responses={200: {"content": {m: {} for m in set(ARTIFACTS.values())}, "description": "the file"},
+                       206: {"description": "the requested byte range (Range: bytes=a-b)"},
+                       503: {"description": "the artifact store is unavailable (Retry-After)"},
                        **problem_responses(401, 404, 409, 422)})
-def get_study_artifact(study_id: StudyId,
+def get_study_artifact(request: Request, study_id: StudyId,
                        name: Annotated[str, PathParam(pattern="^(table\\.csv|result\\.json|sensitivity\\.png|tornado\\.png|scatter\\.png)$")],
                        st: StoreDep, settings: SettingsDep, _owner: OwnerDep):
     ss = _ss(st, settings)
     _finished(ss, study_id)
-    path = S.ensure_plots(ss, study_id, settings.artifacts_dir) / name  # plots: drawn on first request
-    if not Path(path).is_file():
-        raise ProblemException(404, f"{name} of study {study_id} is no longer stored", kind="artifact-missing")
-    return FileResponse(path, media_type=ARTIFACTS[name], filename=f"{study_id}-{name}")
+    store = settings.artifact_store()
+    try:
+        S.ensure_plots(ss, study_id, store)  # plots: drawn on first request
+    except StoreUnavailable as exc:
+        raise ProblemException(503, str(exc), kind="store-unavailable", title="Artifact store unavailable",
+                               headers={"Retry-After": "10"}) from None
+    return artifact_response(request, store, study_key(study_id, name), ARTIFACTS[name], f"{study_id}-{name}",
+                             missing=f"{name} of study {study_id} is no longer stored")
 
 
 def _case_index(ss: S.StudyStore, study_id: str, index: int) -> tuple[dict, Any, Any]:
