@@ -35,7 +35,6 @@ def defaults_source():
     return "\n".join(lines) + "\n"
 
 
-
 def write():
     with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "_defaults.py"), "w", encoding="utf-8") as fh:
         fh.write(defaults_source())

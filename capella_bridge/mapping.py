@@ -897,8 +897,8 @@ if __name__ == "__main__":  # python -m capella_bridge.mapping [--update capella
     if sys.argv[1:2] == ["--update"]:
         update_readme(sys.argv[2])
     elif sys.argv[1:2] == ["--update-defaults"]:
-        from ._defaults_gen import write
-
-        write()
+        # the generator imports this module: running it from here made an import loop (and a second
+        # copy of this module under __main__), so it has its own entry point
+        sys.exit("capella_bridge.mapping: --update-defaults moved: python -m capella_bridge._defaults_gen")
     else:
         print(markdown_tables(), end="")

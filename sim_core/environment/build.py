@@ -6,7 +6,8 @@ import functools
 import os
 
 from ..params import Environment
-from .climate import REFERENCE_HEIGHT_M, ClimateGrid, at_height, reference_climate, uniform_climate
+from .climate import REFERENCE_HEIGHT_M, at_height, reference_climate, uniform_climate
+from .grid import ClimateGrid
 from .mcd import read_mcd
 from .terrain import TerrainGrid, constant_slope_terrain, flat_terrain, load_terrain
 

@@ -34,14 +34,12 @@ the MOLA gradient (up-slope by day, down-slope at night). The winds are given at
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from ..constants import P_DATUM_PA, R_CO2_JKGK, SCALE_HEIGHT_M
+from .grid import _LN_ZERO, ClimateGrid  # the grid lives below this module; imported from here too
 
 __all__ = ["ClimateGrid", "reference_climate", "uniform_climate", "at_height", "log_profile_factor",
            "OBLIQUITY_DEG", "REFERENCE_HEIGHT_M", "ROUGHNESS_M"]
@@ -50,144 +48,6 @@ __all__ = ["ClimateGrid", "reference_climate", "uniform_climate", "at_height", "
 OBLIQUITY_DEG = 25.1919
 #: Peak slope-wind speed [m/s] (katabatic/anabatic flow on the grid-scale slopes).
 SLOPE_WIND_MAX_MS = 3.0
-#: ln(density) floor used for zero density (exp of it is exactly 0.0 in float64).
-_LN_ZERO = -1.0e4
-
-
-def _regular(x: np.ndarray, name: str) -> tuple[float, float]:
-    x = np.asarray(x, dtype=float)
-    if x.ndim != 1 or x.size == 0:
-        raise ValueError(f"climate axis {name} must be a non-empty 1-D array")
-    if x.size == 1:
-        return float(x[0]), 1.0
-    d = np.diff(x)
-    if not np.allclose(d, d[0], rtol=1e-6, atol=1e-9) or d[0] == 0:
-        raise ValueError(f"climate axis {name} must be regularly spaced")
-    return float(x[0]), float(d[0])
-
-
-@dataclass(frozen=True)
-class ClimateGrid:
-    """Near-surface climate on a regular (season, UT, lat, lon) grid.
-
-    ls_deg : (n_season,) season axis, areocentric solar longitude [deg], regular, cyclic over 360.
-    ut_h : (n_ut,) universal time = true solar time at 0 deg E [h], regular, cyclic over 24.
-    lat_deg : (n_lat,) latitude [deg N], regular (either direction), clamped beyond the ends.
-    lon_deg : (n_lon,) east longitude [deg], regular, cyclic over 360 (may start at -180).
-    wind_east_ms, wind_north_ms : (n_season, n_ut, n_lat, n_lon) wind at rover centre height [m/s].
-    ln_density0 : same shape, ln of air density reduced to the areoid [ln(kg m^-3)];
-        rho(z) = exp(ln_density0 - z / scale_height_m) at height z above the areoid.
-    temperature_k : same shape, near-surface air temperature [K].
-    dust_opacity : same shape, visible dust optical depth tau [-] (for the power budget).
-    wind_sd_east_ms, wind_sd_north_ms : (n_season, n_lat, n_lon), the main shape (with a UT axis)
-        or None: standard deviation of the wind components [m/s] (MCD ``_sd``; the reference
-        climate's varies with local time), drives the stochastic perturbations.
-    surface_sw_flux_wm2 : main shape or None, downward short-wave flux at the surface [W/m^2].
-    scale_height_m : hydrostatic scale height used for the height correction [m].
-    wind_factor : multiplies the wind and wind-SD arrays wherever they are read (the kernel,
-        :func:`sim_core.climate_at`) [-]. :func:`at_height` moves a grid to another height by
-        setting it, sharing every array (and the packed kernel arrays) with the grid it came from:
-        a study over the rover radius builds and packs the climate once, not once per case.
-    name, source : description and provenance.
-    """
-
-    ls_deg: np.ndarray
-    ut_h: np.ndarray
-    lat_deg: np.ndarray
-    lon_deg: np.ndarray
-    wind_east_ms: np.ndarray
-    wind_north_ms: np.ndarray
-    ln_density0: np.ndarray
-    temperature_k: np.ndarray
-    dust_opacity: np.ndarray
-    scale_height_m: float = SCALE_HEIGHT_M
-    name: str = ""
-    source: str = ""
-    wind_sd_east_ms: np.ndarray | None = None
-    wind_sd_north_ms: np.ndarray | None = None
-    surface_sw_flux_wm2: np.ndarray | None = None
-    wind_factor: float = 1.0
-
-    def __post_init__(self) -> None:
-        shape = (len(self.ls_deg), len(self.ut_h), len(self.lat_deg), len(self.lon_deg))
-        for f in ("wind_east_ms", "wind_north_ms", "ln_density0", "temperature_k", "dust_opacity"):
-            a = getattr(self, f)
-            if a.shape != shape:
-                raise ValueError(f"ClimateGrid.{f} has shape {a.shape}, expected {shape}")
-        if self.surface_sw_flux_wm2 is not None and self.surface_sw_flux_wm2.shape != shape:
-            raise ValueError(f"ClimateGrid.surface_sw_flux_wm2 has shape {self.surface_sw_flux_wm2.shape}, expected {shape}")
-        sd_shape = (shape[0], shape[2], shape[3])
-        for f in ("wind_sd_east_ms", "wind_sd_north_ms"):
-            a = getattr(self, f)
-            if a is not None and a.shape != sd_shape and a.shape != shape:
-                raise ValueError(f"ClimateGrid.{f} has shape {a.shape}, expected {sd_shape} (season, lat, lon) "
-                                 f"or {shape} (season, UT, lat, lon)")
-        for ax in ("ls_deg", "ut_h", "lat_deg", "lon_deg"):
-            _regular(getattr(self, ax), ax)
-
-    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(fields, cgeom) for the kernel: the cached :meth:`_pack` (a grid is immutable; packing
-        100 MB costs ~0.3 s) and cgeom = the 4 axis (origin, 1/step) pairs + ``wind_factor``."""
-        cached = self.__dict__.get("_kernel_cache")
-        if cached is None:
-            fields, geo = self._packed()[:2]
-            cached = (fields, np.append(geo, float(self.wind_factor)))
-            object.__setattr__(self, "_kernel_cache", cached)  # frozen dataclass: memo only
-        return cached
-
-    def _packed(self) -> tuple[np.ndarray, np.ndarray, str]:
-        """(fields, axis geometry, SHA-256 of fields), memoised; shared by the grids at_height makes."""
-        packed = self.__dict__.get("_packed_cache")
-        if packed is None:
-            fields, geo = self._pack()
-            packed = (fields, geo, hashlib.sha256(fields.tobytes()).hexdigest())
-            object.__setattr__(self, "_packed_cache", packed)
-        return packed
-
-    def _pack(self) -> tuple[np.ndarray, np.ndarray]:
-        """(fields, geo): fields (n_lat, n_lon, n_season, n_ut, 5) float32 of (u, v, ln rho0,
-        sd_u, sd_v) as stored (``wind_factor`` not applied), place-major for cache locality;
-        geo the 4 axis (origin, 1/step) pairs."""
-        shape = self.wind_east_ms.shape
-        sd = []
-        for a in (self.wind_sd_east_ms, self.wind_sd_north_ms):
-            sd.append(np.zeros(shape, np.float32) if a is None
-                      else np.broadcast_to(a if a.ndim == 4 else a[:, None], shape))
-        stack = np.stack([self.wind_east_ms, self.wind_north_ms,
-                          np.maximum(self.ln_density0, _LN_ZERO), sd[0], sd[1]], axis=-1)
-        fields = np.ascontiguousarray(stack.transpose(2, 3, 0, 1, 4), dtype=np.float32)
-        geo = []
-        for ax in ("ls_deg", "ut_h", "lat_deg", "lon_deg"):
-            x0, dx = _regular(getattr(self, ax), ax)
-            geo.extend((x0, 1.0 / dx))
-        return fields, np.array(geo, dtype=np.float64)
-
-    def checksum(self) -> str:
-        """SHA-256 over the kernel inputs: identifies the climate data used by a run."""
-        cached = self.__dict__.get("_checksum_cache")
-        if cached is not None:
-            return cached
-        _, cgeom = self.kernel_arrays()
-        h = hashlib.sha256(self._packed()[2].encode())  # the fields' own hash: 100 MB hashed once
-        h.update(cgeom.tobytes())  # axes and wind_factor
-        h.update(np.float64(self.scale_height_m).tobytes())
-        object.__setattr__(self, "_checksum_cache", h.hexdigest())
-        return h.hexdigest()
-
-    def climate_at(self, lat_deg, lon_deg, ls_deg, local_time_h, terrain=None, samples: int = 0,
-                   seed: int = 0) -> dict[str, np.ndarray]:
-        """:func:`sim_core.climate_at` on this grid as it is (winds at the grid's own height);
-        ``terrain`` gives the hydrostatic density correction (None: flat ground at the areoid)."""
-        from .sampling import climate_at
-        from .terrain import flat_terrain
-
-        pair = (flat_terrain() if terrain is None else terrain, self)
-        return climate_at(pair, lat_deg, lon_deg, ls_deg, local_time_h, samples=samples, seed=seed)
-
-    def replace(self, **changes) -> "ClimateGrid":
-        """A copy with some fields changed (its kernel arrays are packed afresh; ``wind_factor``
-        is kept unless changed, and applies to new wind arrays too)."""
-        return dataclasses.replace(self, **changes)
 
 
 def uniform_climate(wind_east_ms: float, wind_north_ms: float, density_kgm3: float,

@@ -93,7 +93,7 @@ from typing import Any
 import numpy as np
 
 from ..constants import P_DATUM_PA, SCALE_HEIGHT_M
-from .climate import ClimateGrid
+from .grid import ClimateGrid
 
 __all__ = [
     "MCDFileError",

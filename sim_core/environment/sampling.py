@@ -7,6 +7,9 @@ same :func:`~sim_core.environment.build.build_environment` a run uses and read w
 cyclic, latitude clamped) and ``terrain_sample`` (the hydrostatic density correction to the MOLA
 height under the point). :func:`interpolate_climate` samples any other (season, UT, lat, lon)
 field of a grid with the same weights (the power budget's dust opacity).
+
+The top of sim_core.environment: it builds the environment (:mod:`.build`) and reads it with the
+kernel's point sampler (:mod:`.pointwise`); nothing below imports it.
 """
 
 from __future__ import annotations
@@ -16,28 +19,16 @@ from typing import Any
 
 import numpy as np
 
+from .pointwise import interpolate_climate, prepare_points, sample_points
+
 __all__ = ["climate_at", "interpolate_climate"]
-
-
-def interpolate_climate(field: np.ndarray, climate, ls_deg, ut_h, lat_deg, lon_deg) -> np.ndarray:
-    """A (season, UT, lat, lon) climate field at the given points, with the swarm kernel's own
-    sampler (multilinear; Ls, UT and longitude cyclic, latitude clamped), so the budgets see
-    the climate exactly as the rovers do. Ls [deg], UT [h], lat [deg N], lon [deg E]."""
-    from ..kernel._physics import climate_field_many
-
-    _, cgeom = climate.kernel_arrays()
-    values = np.ascontiguousarray(np.asarray(field, dtype=np.float32).transpose(2, 3, 0, 1))
-    b = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (ls_deg, ut_h, lat_deg, lon_deg)))
-    flat = [np.ascontiguousarray(x.ravel()) for x in b]
-    flat[3] = np.mod(flat[3], 360.0)
-    return climate_field_many(values, cgeom, *flat).reshape(b[0].shape)[()]
 
 
 def _resolve(environment, height_m):
     """(terrain, climate grid, wind_scale) for an Environment, a SimulationParams or a built pair."""
     from ..params import Environment, ParameterError, RoverDesign, SimulationParams
     from .build import build_environment
-    from .climate import ClimateGrid
+    from .grid import ClimateGrid
 
     if isinstance(environment, tuple) and len(environment) == 2 and isinstance(environment[1], ClimateGrid):
         if height_m is not None:
@@ -94,35 +85,6 @@ def climate_at(environment, lat_deg: Any, lon_deg: Any, ls_deg: Any, local_time_
         ``u_east_ms``, ``v_north_ms`` [m/s] and ``density_kgm3`` [kg/m^3] (the density is the same
         for every draw; it is repeated along the draw axis).
     """
-    from ..kernel._physics import climate_sample_many, wind_draws
-    from ..params import ParameterError
-    from .terrain import height_at
-
-    if int(samples) != samples or samples < 0:
-        raise ParameterError("samples", f"must be an integer >= 0, got {samples!r}")
-    if int(seed) != seed or seed < 0:
-        raise ParameterError("seed", f"must be an integer >= 0, got {seed!r}")
-    arrays = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (lat_deg, lon_deg, ls_deg, local_time_h)))
-    names = ("lat_deg", "lon_deg", "ls_deg", "local_time_h")
-    for name, a in zip(names, arrays):
-        if not np.all(np.isfinite(a)):
-            raise ParameterError(name, "contains NaN or infinite values")
-    if np.any(np.abs(arrays[0]) > 90.0):
-        raise ParameterError("lat_deg", "must lie in [-90, 90]")
-    shape = arrays[0].shape
-    lat, lon, ls, lt = (np.ascontiguousarray(a.ravel()) for a in arrays)
-    lon = np.mod(lon, 360.0)
-    ut = np.mod(lt - lon / 15.0, 24.0)  # the grid's time axis is UT = true solar time at 0 E
+    points = prepare_points(lat_deg, lon_deg, ls_deg, local_time_h, samples, seed)  # checked before the build
     terrain, climate, wind_scale = _resolve(environment, height_m)
-    fields, cgeom = climate.kernel_arrays()
-    s = climate_sample_many(np.mod(ls, 360.0), ut, lat, lon, fields, cgeom, samples > 0)
-    inv_h = 0.0 if not math.isfinite(climate.scale_height_m) else 1.0 / climate.scale_height_m
-    z = np.asarray(height_at(terrain, lat, lon), dtype=np.float64) if inv_h else 0.0
-    rho = np.exp(s[2] - z * inv_h)
-    if samples == 0:
-        return {"u_east_ms": s[0].reshape(shape), "v_north_ms": s[1].reshape(shape),
-                "density_kgm3": rho.reshape(shape)}
-    d = wind_draws(s[0], s[1], s[3], s[4], wind_scale, int(seed), int(samples))
-    out_shape = shape + (int(samples),)
-    return {"u_east_ms": d[0].reshape(out_shape), "v_north_ms": d[1].reshape(out_shape),
-            "density_kgm3": np.repeat(rho[:, None], int(samples), axis=1).reshape(out_shape)}
+    return sample_points(terrain, climate, wind_scale, points, samples, seed)
