@@ -56,14 +56,15 @@ def tumbleweed(tmp_path):
     return run
 
 
-def _one_line(proc: subprocess.CompletedProcess, command: str, extra: str, module: str) -> str:
+def _one_line(proc: subprocess.CompletedProcess, command: str, extra: str, module: str | tuple[str, ...]) -> str:
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr  # one line: nothing before or after it
     line = lines[0]
     assert line.startswith(f"tumbleweed {command}: "), line
-    assert f"'{module}'" in line and f"'{extra}' extra" in line, line
+    modules = (module,) if isinstance(module, str) else module
+    assert any(f"(no module named '{m}')" in line for m in modules) and f"'{extra}' extra" in line, line
     # the command to run: this interpreter's pip, the checkout (editable) with the extra
     assert f"-m pip install -e '{ROOT}[{extra}]'" in line, line
     return line
@@ -131,3 +132,17 @@ def test_extras_come_from_the_installed_metadata():
         assert got[mod] == "service", mod
     assert got["capellambse"] == "capella"
     assert "pytest" not in got and "mkdocs_material" not in got  # test/docs extras never answer for a command
+
+
+def _plugin_names() -> set[str]:
+    from importlib.metadata import entry_points
+
+    return {ep.name for ep in entry_points(group="tumbleweed.commands")}
+
+
+@pytest.mark.skipif("worker" not in _plugin_names(), reason="no `tumbleweed worker` entry point installed")
+def test_worker_without_the_service_extra(tumbleweed):
+    # the worker host command: its settings (pydantic-settings) and Redis client come with the service extra
+    blocked = ("pydantic_settings", "redis", "celery", "obstore")
+    proc = tumbleweed(",".join(blocked), "worker", "--check")
+    _one_line(proc, "worker", "service", blocked)  # whichever of them the command imports first
