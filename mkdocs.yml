@@ -7,7 +7,7 @@
 site_name: Tumbleweed swarm viewpoint service
 site_description: Monte Carlo simulation of wind-driven Tumbleweed rover swarms on Mars, an HTTP service and a Capella bridge
 docs_dir: docs
-site_dir: site
+site_dir: build/site   # build/ is git-ignored
 # relative links and no site_url: the built site works from file:// and any prefix
 use_directory_urls: false
 strict: true
@@ -55,8 +55,7 @@ markdown_extensions:
   - md_in_html
   - def_list
   - pymdownx.details
-  - pymdownx.highlight:
-      anchor_linenums: true
+  - pymdownx.highlight
   - pymdownx.inlinehilite
   - pymdownx.superfences
 

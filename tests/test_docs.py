@@ -9,6 +9,7 @@ working directory before the page's commands run); a command meant to fail ends 
 from __future__ import annotations
 
 import contextlib
+import importlib
 import importlib.util
 import io
 import json
@@ -39,6 +40,7 @@ ELSEWHERE = {
     "capella show": "tests/test_capella_live.py::test_run_round_trip_writes_results_that_match_the_service",
     "capella sweep": "tests/test_capella_live.py::test_sweep_records_every_variant_in_the_model_and_csv",
     "capella fetch": "tests/test_capella_live.py::test_timeout_prints_the_run_id_and_fetch_writes_it_later",
+    "worker": "tests/test_multihost.py::test_run_on_two_worker_hosts_is_the_one_process_run",
 }
 # every other command a tutorial shows, and who runs it (a new kind must be added here, with a reason)
 OTHER = [
@@ -187,8 +189,7 @@ def test_tutorial_commands_parse_and_the_cheap_ones_run(page, parser, tmp_path):
     files, cmds = _page_commands(page)
     for name, content in files.items():
         (tmp_path / name).write_text(content, encoding="utf-8")
-    cwd, skipped = tmp_path, []
-    registered = {name for name, _h, _s in _hook()._subcommands(parser)}
+    cwd = tmp_path
     for line, expect in cmds:
         for argv in _argvs(line):
             if not _is_tumbleweed(argv):
@@ -199,9 +200,6 @@ def test_tutorial_commands_parse_and_the_cheap_ones_run(page, parser, tmp_path):
                 shown = shlex.join(argv)
                 assert any(re.match(p, shown) for p, _why in OTHER), \
                     f"{page.name}: nobody runs `{shown}`: run it here or add it to OTHER with the reason"
-                continue
-            if argv[1] == "worker" and "worker" not in registered:
-                skipped.append(line)  # the worker command is being built (issue 21); checked once it exists
                 continue
             _parse(parser, argv)
             key = _key(argv)
@@ -219,8 +217,14 @@ def test_tutorial_commands_parse_and_the_cheap_ones_run(page, parser, tmp_path):
     for snippet in re.findall(r"^```python\n(.*?)^```", page.read_text(encoding="utf-8"), re.M | re.S):
         r = subprocess.run([sys.executable, "-c", snippet], cwd=tmp_path, capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, f"{page.name}: python snippet failed:\n{snippet}\n{r.stderr[-2000:]}"
-    if skipped:  # everything else on the page was checked above
-        pytest.skip(f"`tumbleweed worker` is not registered yet: {skipped}")
+    # a script the reader saves (```python title="x.py") needs the service: it must compile and its
+    # imports must resolve (the end-to-end run of the same client is tests/test_client.py's notebook)
+    for name, src in files.items():
+        if name.endswith(".py"):
+            compile(src, name, "exec")
+            for mod, names in re.findall(r"^from ([\w.]+) import ([\w, ]+)$", src, re.M):
+                module = importlib.import_module(mod)
+                assert all(hasattr(module, n.strip()) for n in names.split(",")), (name, mod, names)
 
 
 def test_every_tutorial_has_commands_and_the_main_one_is_ci():
