@@ -73,7 +73,7 @@ def test_full_factorial_is_every_combination(results):
 
 
 def test_latin_hypercube_strata_and_metrics_response(results):
-    _raw, spec, res = results["latin_hypercube"]
+    _raw, _spec, res = results["latin_hypercube"]
     n = EXPECTED_CASES["latin_hypercube"]
     cd = np.array([r["factors"]["rover.drag_coefficient"] for r in res["table"]])
     # one case in each of the n equal strata of the (linear) range [1.0, 1.6]
