@@ -1,6 +1,7 @@
 # Morris elementary effects (SALib): a cheap screening of many factors. Cases: samples (trajectories)
 # * (factors + 1) = 4 * 4 = 16 here. mu* ranks the factors' influence, sigma flags interactions or
-# non-linearity; use it to pick the few factors worth a Sobol' study.
+# non-linearity; use it to pick the few factors worth a Sobol' study. A mu* whose interval is wider
+# than itself is listed in the result's `warnings` with the number of trajectories to try.
 # Run it:  tumbleweed study examples/studies/morris.yaml --local
 name: morris-screening
 base:

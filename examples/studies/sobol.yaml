@@ -3,7 +3,8 @@
 # again with second_order: true).
 # `samples` is the base N and must be a power of 2. N = 16 keeps this example quick; it is far too
 # few for trustworthy indices, and the result says so in its `warnings` (an index outside [0, 1] or an
-# interval wider than the index, with the N to try). Real studies: N >= 256.
+# interval wider than the index, with the N to try: here N = 1024, 4096 cases, for intervals of about
+# +/- 0.05).
 # Run it:  tumbleweed study examples/studies/sobol.yaml --local --out study-sobol
 name: sobol-radius-mass
 base:
