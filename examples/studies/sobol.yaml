@@ -1,6 +1,6 @@
 # Sobol' variance-based sensitivity (Saltelli sampling, SALib): first-order S1 and total ST indices
-# with bootstrap intervals. Cases: samples * (factors + 2) = 16 * 4 = 64 here (x (2 factors + 2)
-# again with second_order: true).
+# with bootstrap intervals. Cases: samples * (factors + 2) = 16 * 4 = 64 here (samples * (2 factors + 2)
+# = 96 with second_order: true, which adds the S2 interaction indices).
 # `samples` is the base N and must be a power of 2. N = 16 keeps this example quick; it is far too
 # few for trustworthy indices, and the result says so in its `warnings` (an index outside [0, 1] or an
 # interval wider than the index, with the N to try: here N = 1024, 4096 cases, for intervals of about
