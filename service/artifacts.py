@@ -276,11 +276,11 @@ class S3Store(ArtifactStore):
         self.url, self.retry_s = url.rstrip("/"), retry_s
         self.bucket, self.prefix = u.netloc, unquote(u.path).strip("/")
         endpoint = os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL")
-        opts = {"timeout": f"{timeout_s:g}s", "connect_timeout": "5s"}
+        opts = {"timeout": f"{timeout_s:g}s", "connect_timeout": "2s"}
         if endpoint and endpoint.startswith("http://"):
             opts["allow_http"] = "true"  # a lab endpoint (MinIO, moto); AWS itself is https
         # obstore's own retries are short: ours (above) span the outage and count store errors
-        retry = {"max_retries": 2, "retry_timeout": datetime.timedelta(seconds=min(10.0, retry_s)),
+        retry = {"max_retries": 1, "retry_timeout": datetime.timedelta(seconds=min(2.0, retry_s)),
                  "backoff": {"init_backoff": datetime.timedelta(milliseconds=100),
                              "max_backoff": datetime.timedelta(seconds=1), "base": 2}}
         kw = {"endpoint": endpoint} if endpoint else {}

@@ -43,6 +43,9 @@ from .dashboard.docs import install_offline_docs  # noqa: E402 - beside the dash
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
+    from .observe import configure_logging
+
+    configure_logging(settings.log_format)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):

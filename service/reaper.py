@@ -27,6 +27,7 @@ import threading
 import time
 
 from .models import TERMINAL
+from .observe import record_redispatch
 from .store import RunStore
 
 __all__ = ["reap_once", "start_reaper", "sweep_retention"]
@@ -93,6 +94,7 @@ def reap_once(st: RunStore, queue, settings) -> dict[str, int]:
             for i in again:
                 queue.enqueue_chunk(run_id, i)
             done["redispatched"] += len(again)
+            record_redispatch(st, len(again))
             log.warning("reaper: run %s chunks %s dispatched again", run_id, again)
     sweep_retention(st, settings, now)
     return done

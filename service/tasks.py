@@ -56,8 +56,18 @@ def store() -> RunStore:
 
 def artifacts():
     """This process's artifact store (:mod:`service.artifacts`): the only place chunk tracks and
-    products are read or written."""
+    products are read or written. Its failed operations count in the cluster's /metrics."""
+    from . import artifacts as A
+
+    if not _error_hook:
+        from . import observe
+
+        _error_hook.append(lambda _op: observe.record_store_error(store(), observe.HOST))
+        A._on_error.append(_error_hook[0])
     return get_settings().artifact_store()
+
+
+_error_hook: list = []
 
 
 def chunk_key(run_id: str, index: int) -> str:
@@ -216,6 +226,10 @@ def _leased_chunk(self, st, settings, rec, run_id, index, token) -> str:
         _retrying(st.put_summary, run_id, index, sa.chunk_summary(res))  # first: the chunk counts as done after
         _retrying(st.put_chunk, run_id, index, payload)
         st.touch(run_id)
+        from . import observe
+
+        observe.record_chunk(st, str(self.request.hostname).rpartition("@")[2] or observe.HOST,
+                             time.monotonic() - t_start)
     except _Canceled:
         st.transition(run_id, "canceled")
         return "canceled"

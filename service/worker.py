@@ -60,6 +60,27 @@ celery_app = make_celery(get_settings())
 app = celery_app
 
 
+@signals.celeryd_init.connect
+def _host_label(sender=None, **_kw) -> None:
+    """Per-host counts in /metrics use the node name's host part (network-namespace test hosts and
+    containers may share a kernel host name)."""
+    from . import observe
+
+    if sender:
+        observe.HOST = str(sender).rpartition("@")[2] or observe.HOST
+
+
+@signals.after_setup_logger.connect
+@signals.after_setup_task_logger.connect
+def _json_logs(logger=None, **_kw) -> None:
+    """TUMBLEWEED_LOG_FORMAT=json: the worker's lines as JSON objects with run_id / chunk."""
+    if get_settings().log_format == "json" and logger is not None:
+        from .observe import JsonFormatter
+
+        for h in logger.handlers or logging.getLogger().handlers:
+            h.setFormatter(JsonFormatter())
+
+
 @signals.worker_ready.connect
 def _start_reaper(sender=None, **_kw) -> None:
     """The worker's main process also runs the reaper (:mod:`service.reaper`): a deployment

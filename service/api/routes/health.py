@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 
 from ..deps import QueueDep, StoreDep
 from ..problems import problem_response, problem_responses
@@ -34,3 +34,22 @@ def readyz(st: StoreDep, queue: QueueDep):
     if not workers:
         return problem_response(503, "no worker replied to a ping", kind="not-ready", title="Not ready", headers=retry)
     return JSONResponse({"status": "ready", "redis": "ok", "worker_count": len(workers)})
+
+
+@router.get("/metrics", summary="Prometheus metrics of the whole cluster (queue, runs, chunks, workers, store)",
+            response_class=Response,
+            responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text exposition format"},
+                       **problem_responses(503)})
+def metrics(st: StoreDep, queue: QueueDep):
+    """Unauthenticated like the probes (counts only: no run ids, parameters or owners); counters are
+    kept in Redis by every worker and API process, so any API process shows the whole cluster."""
+    from prometheus_client import CONTENT_TYPE_LATEST
+
+    from ...observe import metrics_text
+
+    try:
+        body = metrics_text(st, queue)
+    except Exception:  # noqa: BLE001 - Redis down
+        return problem_response(503, "the run store (Redis) is unreachable", kind="not-ready", title="Not ready",
+                                headers={"Retry-After": "10"})
+    return Response(body, media_type=CONTENT_TYPE_LATEST)
