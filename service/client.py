@@ -43,6 +43,7 @@ import email.utils
 import logging
 import os
 import random
+import sys
 import time
 import uuid
 from collections.abc import Callable, Generator, Iterable, Mapping
@@ -138,9 +139,11 @@ class ServiceError(Exception):
         req = resp.request
         where = f"{req.method} {req.url.path}"
         if problem is not None:
-            msg = f"{where}: {resp.status_code} {problem.title}: {problem.detail or ''}".rstrip(": ")
+            detail = problem.detail or ""
+            msg = f"{where}: {resp.status_code} {problem.title}" + (f": {detail}" if detail else "")
             for e in problem.errors or []:
-                msg += f"\n  {e.field}: {e.message}"
+                if f"{e.field}: {e.message}" not in detail:  # each field named once
+                    msg += f"\n  {e.field}: {e.message}"
         else:
             msg = f"{where}: {resp.status_code} {resp.reason_phrase}: {resp.text[:200]!r}"
         return cls(msg, status=resp.status_code, problem=problem, body=body, method=req.method, url=str(req.url),
@@ -439,8 +442,8 @@ class _Core:
 
     # -- products
     def _download_target(self, job, name: str, path) -> tuple[str, Path]:
-        StudyStatus, StudyResult = _study_models()
-        if isinstance(job, (StudyStatus, StudyResult)):
+        studies = sys.modules.get(f"{__package__}.api.routes.studies")  # not imported: job is no study model
+        if studies is not None and isinstance(job, (studies.StudyStatus, studies.StudyResult)):
             url, fname = f"/v1/studies/{job.id}/artifacts/{name}", name
         else:
             key = next((k for k, f in RUN_ARTIFACTS.items() if name in (k, f)), None)

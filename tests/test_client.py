@@ -35,7 +35,7 @@ def _seeded(seed: int | None = None) -> dict:
 
 
 @pytest.fixture(scope="module")
-def base_url(worker_settings, workers, tmp_path_factory):
+def base_url(own_stack_boot, worker_settings, workers, tmp_path_factory):
     """The real API over HTTP on the conftest workers' Redis and queue."""
     env = service_env(**worker_settings, warm_environment="false")
     with live_uvicorn(env, tmp_path_factory.mktemp("client-api") / "uvicorn.log") as base:
@@ -174,17 +174,20 @@ def test_study_returns_the_table(base_url, tmp_path):
 
 # ---------------------------------------------------------------------------------------- idempotency
 
-class LoseFirstRunResponse:
+class CutOnce:
     """A TCP proxy in front of the API that passes everything through, except the answer to the first
-    ``POST /v1/runs``: it lets the API answer (the run exists) and then closes the client's
-    connection without passing the answer on, as a network that drops a response would."""
+    request starting with ``request_prefix``: it lets the API answer (the request was processed),
+    passes ``pass_bytes`` of the answer on and then closes the client's connection, as a network that
+    drops a connection would (0: the whole answer is lost)."""
 
-    def __init__(self, upstream: str):
+    def __init__(self, upstream: str, request_prefix: bytes, pass_bytes: int = 0):
         url = httpx.URL(upstream)
-        self.upstream = (url.host, url.port)
+        self.upstream, self.prefix, self.pass_bytes = (url.host, url.port), request_prefix, pass_bytes
         self.sock = socket.create_server(("127.0.0.1", 0))
         self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
-        self.dropped = threading.Event()
+        self.cut = threading.Event()
+        self._lock = threading.Lock()
+        self._armed = False
         threading.Thread(target=self._accept, daemon=True).start()
 
     def _accept(self):
@@ -197,39 +200,46 @@ class LoseFirstRunResponse:
 
     def _pipe(self, conn):
         up = socket.create_connection(self.upstream)
-        armed = threading.Event()
+        mine = threading.Event()  # this connection carries the request to cut
 
         def client_to_api():
             try:
                 while data := conn.recv(65536):
-                    if not self.dropped.is_set() and data.startswith(b"POST /v1/runs "):
-                        armed.set()  # before forwarding: its answer cannot overtake this
+                    with self._lock:
+                        if not self._armed and data.startswith(self.prefix):
+                            self._armed = True
+                            mine.set()  # before forwarding: its answer cannot overtake this
                     up.sendall(data)
             except OSError:
                 pass
 
         threading.Thread(target=client_to_api, daemon=True).start()
+        budget = self.pass_bytes
         try:
             while data := up.recv(65536):
-                if armed.is_set() and not self.dropped.is_set():
-                    self.dropped.set()  # the API has answered: the run was created
-                    break
+                if mine.is_set():
+                    conn.sendall(data[:budget])
+                    budget -= len(data[:budget])
+                    if budget <= 0:
+                        self.cut.set()
+                        break
+                    continue
                 conn.sendall(data)
         except OSError:
             pass
-        for s in (conn, up):
+        for sk in (conn, up):
             try:
-                s.shutdown(socket.SHUT_RDWR)
+                sk.shutdown(socket.SHUT_RDWR)
             except OSError:
                 pass
-            s.close()
+            sk.close()
 
     def close(self):
         self.sock.close()
 
 
 def test_a_lost_response_is_replayed_not_run_twice(base_url, worker_settings):
-    proxy = LoseFirstRunResponse(base_url)
+    proxy = CutOnce(base_url, b"POST /v1/runs ")
     events: list[RetryEvent] = []
     before = _runs_total(worker_settings)
     try:
@@ -237,7 +247,7 @@ def test_a_lost_response_is_replayed_not_run_twice(base_url, worker_settings):
             st = tw.run(_seeded(), wait=False)
     finally:
         proxy.close()
-    assert proxy.dropped.is_set() and len(events) == 1 and events[0].status is None  # a connection error
+    assert proxy.cut.is_set() and len(events) == 1 and events[0].status is None  # a connection error
     assert _runs_total(worker_settings) == before + 1  # the first attempt created it; the retry did not
     # the retry carried the first attempt's Idempotency-Key: the API replayed that submission
     # (a new key would have been answered by the dedup path, with deduplicated: true)
@@ -250,13 +260,94 @@ def test_a_lost_response_is_replayed_not_run_twice(base_url, worker_settings):
     assert rec["id"] == st.id
 
 
+def test_a_download_cut_short_leaves_no_file(base_url, tmp_path):
+    with Client(base_url) as tw:
+        res = tw.run(_seeded(5))
+    expect = httpx.get(f"{base_url}/v1/runs/{res.id}/artifacts/trajectories").content
+    assert len(expect) > 8192
+    cut = f"GET /v1/runs/{res.id}/artifacts/".encode()
+    # no retry: the call fails, and neither the file nor a temp file is left
+    proxy = CutOnce(base_url, cut, pass_bytes=4096)  # headers and the first few kB of the body
+    try:
+        with Client(proxy.url, retries=0) as tw, pytest.raises(ServiceUnreachable):
+            tw.download(res, "trajectories", tmp_path / "t.nc")
+    finally:
+        proxy.close()
+    assert proxy.cut.is_set() and list(tmp_path.iterdir()) == []
+    # with a retry (a GET may be sent again): the whole file, and only it
+    (tmp_path / "t.nc").write_bytes(b"old")  # an earlier version stays whole until the new one is complete
+    proxy = CutOnce(base_url, cut, pass_bytes=4096)
+    events: list[RetryEvent] = []
+    try:
+        with Client(proxy.url, backoff_s=0.05, on_retry=events.append) as tw:
+            tw.download(res, "trajectories", tmp_path / "t.nc")
+    finally:
+        proxy.close()
+    assert proxy.cut.is_set() and len(events) == 1 and events[0].method == "GET"
+    assert (tmp_path / "t.nc").read_bytes() == expect and [p.name for p in tmp_path.iterdir()] == ["t.nc"]
+
+
+def test_unreachable_service_raises_after_the_retries():
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    events: list[RetryEvent] = []
+    with Client(f"http://127.0.0.1:{port}", retries=2, backoff_s=0.01, on_retry=events.append) as tw:
+        with pytest.raises(ServiceUnreachable) as ei:
+            tw.run(SMALL)
+    assert len(events) == 2 and ei.value.status is None and "ConnectError" in ei.value.reason
+
+
+# ---------------------------------------------------------------------------------------- notebook
+
+def test_trade_study_notebook_runs(base_url, tmp_path, monkeypatch):
+    """examples/trade_study.ipynb, executed with nbclient on a kernel of this venv's python."""
+    import nbformat
+    from ipykernel.kernelspec import write_kernel_spec
+    from jupyter_client.kernelspec import KernelSpecManager
+    from jupyter_client.manager import KernelManager
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(ROOT / "examples" / "trade_study.ipynb", as_version=4)
+    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")  # committed without outputs
+    kernels = tmp_path / "kernels"
+    write_kernel_spec(kernels / "python3")  # argv[0] = sys.executable: this venv, whatever is on PATH
+    assert json.loads((kernels / "python3" / "kernel.json").read_text())["argv"][0] == sys.executable
+    monkeypatch.setenv("TUMBLEWEED_URL", base_url)
+    monkeypatch.delenv("TUMBLEWEED_API_KEY", raising=False)
+    monkeypatch.setenv("TUMBLEWEED_NOTEBOOK_OUT", str(tmp_path / "out"))
+    monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
+    km = KernelManager(kernel_name="python3", kernel_spec_manager=KernelSpecManager(kernel_dirs=[str(kernels)]))
+    t0 = time.monotonic()
+    NotebookClient(nb, km=km, timeout=300, resources={"metadata": {"path": str(tmp_path)}}).execute()
+    took = time.monotonic() - t0
+
+    def cell(tag):
+        return next(c for c in nb.cells if tag in c.get("metadata", {}).get("tags", []))
+
+    counts = cell("study").outputs[-1]["data"]["text/plain"]
+    assert counts == "(6, 6, 0)", counts  # 3 radii x 2 masses, all succeeded
+    table = "".join(o.get("text", "") for o in cell("table").outputs if o["output_type"] == "stream")
+    assert "6 rows" in table and len([ln for ln in table.splitlines() if ln.rstrip().endswith("succeeded")]) == 6
+    assert (tmp_path / "out" / "table.csv").read_text().count("\n") == 7  # header + 6 rows
+    assert any("image/png" in o.get("data", {}) for o in cell("plot").outputs)  # the plot was drawn
+    assert "best: radius" in "".join(o.get("text", "") for o in cell("best").outputs)
+    assert (tmp_path / "out" / "map.png").read_bytes()[:4] == b"\x89PNG"
+    print(f"notebook executed in {took:.1f} s")
+
+
 # ---------------------------------------------------------------------------------------- own stack: 429 / 503
 
 @pytest.fixture(scope="module")
-def own_stack(tmp_path_factory):
-    """redis-server on its own port + uvicorn + one worker; at most one active run per key."""
+def own_stack_boot(tmp_path_factory):
+    """redis-server on its own port + uvicorn + one worker; at most one active run per key.
+
+    Started by the module's first test (base_url asks for it) and not waited for: its worker warms
+    up while the other tests run, on this 2-core machine."""
     if shutil.which("redis-server") is None:
-        pytest.skip("needs the redis-server binary on PATH")
+        yield None
+        return
     tmp = tmp_path_factory.mktemp("client-own")
     srv = RedisServer(redis_port(), tmp / "redis", tmp / "redis.log")
     srv.start()
@@ -266,15 +357,21 @@ def own_stack(tmp_path_factory):
                 "soft_time_limit_s": 120, "hard_time_limit_s": 150, "aggregate_stale_s": 5,
                 "lease_ttl_s": 5, "reaper_interval_s": 1, "dispatch_grace_s": 5, "worker_soft_shutdown_timeout_s": 1,
                 "max_active_runs_per_key": 1, "retry_after_s": 1, "api_keys": "alice:k-alice"}
-    env = service_env(**settings)
-    worker = Worker(f"cl-{tag}", 1, env, tmp / "worker.log")
+    worker = Worker(f"cl-{tag}", 1, service_env(**settings), tmp / "worker.log")
     try:
         with live_uvicorn(service_env(**settings, warm_environment="false"), tmp / "uvicorn.log") as base:
-            worker.wait_warm()
             yield {"url": base, "redis": srv, "settings": settings, "worker": worker}
     finally:
         worker.stop()
         srv.kill()
+
+
+@pytest.fixture()
+def own_stack(own_stack_boot):
+    if own_stack_boot is None:
+        pytest.skip("needs the redis-server binary on PATH")
+    own_stack_boot["worker"].wait_warm()
+    return own_stack_boot
 
 
 def test_429_retry_after_is_honoured(own_stack):
@@ -329,53 +426,3 @@ def test_redis_stopped_and_restarted_one_run(own_stack):
         assert json.loads(r.get(f"{settings['key_prefix']}:idem:alice:{keys.pop()}"))["id"] == res.id
     finally:
         r.close()
-
-
-def test_unreachable_service_raises_after_the_retries():
-    with socket.socket() as s:  # a port nothing listens on
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    events: list[RetryEvent] = []
-    with Client(f"http://127.0.0.1:{port}", retries=2, backoff_s=0.01, on_retry=events.append) as tw:
-        with pytest.raises(ServiceUnreachable) as ei:
-            tw.run(SMALL)
-    assert len(events) == 2 and ei.value.status is None and "ConnectError" in ei.value.reason
-
-
-# ---------------------------------------------------------------------------------------- notebook
-
-def test_trade_study_notebook_runs(base_url, tmp_path, monkeypatch):
-    """examples/trade_study.ipynb, executed with nbclient on a kernel of this venv's python."""
-    import nbformat
-    from ipykernel.kernelspec import write_kernel_spec
-    from jupyter_client.kernelspec import KernelSpecManager
-    from jupyter_client.manager import KernelManager
-    from nbclient import NotebookClient
-
-    nb = nbformat.read(ROOT / "examples" / "trade_study.ipynb", as_version=4)
-    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")  # committed without outputs
-    kernels = tmp_path / "kernels"
-    write_kernel_spec(kernels / "python3")  # argv[0] = sys.executable: this venv, whatever is on PATH
-    assert json.loads((kernels / "python3" / "kernel.json").read_text())["argv"][0] == sys.executable
-    monkeypatch.setenv("TUMBLEWEED_URL", base_url)
-    monkeypatch.delenv("TUMBLEWEED_API_KEY", raising=False)
-    monkeypatch.setenv("TUMBLEWEED_NOTEBOOK_OUT", str(tmp_path / "out"))
-    monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
-    km = KernelManager(kernel_name="python3", kernel_spec_manager=KernelSpecManager(kernel_dirs=[str(kernels)]))
-    t0 = time.monotonic()
-    NotebookClient(nb, km=km, timeout=300, resources={"metadata": {"path": str(tmp_path)}}).execute()
-    took = time.monotonic() - t0
-
-    def cell(tag):
-        return next(c for c in nb.cells if tag in c.get("metadata", {}).get("tags", []))
-
-    counts = cell("study").outputs[-1]["data"]["text/plain"]
-    assert counts == "(6, 6, 0)", counts  # 3 radii x 2 masses, all succeeded
-    table = "".join(o.get("text", "") for o in cell("table").outputs if o["output_type"] == "stream")
-    assert "6 rows" in table and len([ln for ln in table.splitlines() if ln.rstrip().endswith("succeeded")]) == 6
-    assert (tmp_path / "out" / "table.csv").read_text().count("\n") == 7  # header + 6 rows
-    assert any("image/png" in o.get("data", {}) for o in cell("plot").outputs)  # the plot was drawn
-    assert "best: radius" in "".join(o.get("text", "") for o in cell("best").outputs)
-    assert (tmp_path / "out" / "map.png").read_bytes()[:4] == b"\x89PNG"
-    print(f"notebook executed in {took:.1f} s")
