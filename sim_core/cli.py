@@ -10,7 +10,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["main", "missing_extra_message"]
 
 
 class _Bar:
@@ -319,6 +319,14 @@ def _missing_extra(exc: BaseException) -> str | None:
 def _missing_message(command: str, exc: ModuleNotFoundError, extra: str) -> str:
     return (f"tumbleweed {command}: needs the optional '{extra}' extra (no module named "
             f"{exc.name.partition('.')[0]!r}); install it with: {_install_command(extra)}")
+
+
+def missing_extra_message(command: str, exc: BaseException) -> str | None:
+    """The one line to print when ``exc`` says that ``tumbleweed COMMAND`` lacks an optional extra
+    (None when it does not): for plug-in commands that catch the import themselves, so every command
+    words it, and names the pip install, alike."""
+    extra = _missing_extra(exc)
+    return None if extra is None else _missing_message(command, exc, extra)
 
 
 def _unavailable(sub, names, exc: ImportError) -> None:

@@ -146,3 +146,17 @@ def test_worker_without_the_service_extra(tumbleweed):
     blocked = ("pydantic_settings", "redis", "celery", "obstore")
     proc = tumbleweed(",".join(blocked), "worker", "--check")
     _one_line(proc, "worker", "service", blocked)  # whichever of them the command imports first
+
+
+def test_missing_extra_message_for_plugins():
+    # the helper a plug-in uses when it catches the import itself: the same line as the CLI's
+    from sim_core.cli import missing_extra_message
+
+    try:
+        raise ModuleNotFoundError("No module named 'httpx'", name="httpx")
+    except ModuleNotFoundError as exc:
+        line = missing_extra_message("study", exc)
+    assert line.startswith("tumbleweed study: needs the optional 'service' extra (no module named 'httpx')")
+    assert line.endswith(f"-m pip install -e '{ROOT}[service]'")
+    assert missing_extra_message("study", ModuleNotFoundError("x", name="numpy")) is None  # a base dependency
+    assert missing_extra_message("study", ImportError("cannot import name 'X' from 'httpx'", name="httpx")) is None
