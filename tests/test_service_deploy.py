@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import http.client
 import json
 import os
@@ -11,6 +13,7 @@ import sys
 import time
 import urllib.request
 
+import pytest
 import yaml
 from dockerfile_parse import DockerfileParser
 
@@ -21,43 +24,113 @@ def _compose() -> dict:
     return yaml.safe_load((ROOT / "docker" / "docker-compose.yml").read_text())
 
 
+def _interpolate(value: str, env: dict[str, str]) -> str:
+    """Compose's ${VAR}, ${VAR:-default} and ${VAR:?error} (a missing required one raises KeyError)."""
+    def one(m):
+        name, op, arg = m.group(1), m.group(2), m.group(3) or ""
+        if env.get(name):
+            return env[name]
+        if op == ":?":
+            raise KeyError(f"{name}: {arg}")
+        return arg if op == ":-" else ""
+
+    return re.sub(r"\$\{([A-Z0-9_]+)(?:(:-|:\?)([^}]*))?\}", one, value)
+
+
+def _compose_file(name: str) -> dict:
+    return yaml.safe_load((ROOT / "docker" / name).read_text())
+
+
+def _settings_of(env: dict, given: dict[str, str]):
+    from service.core.config import Settings
+
+    vals = {k: _interpolate(str(v), given) for k, v in env.items()}
+    return Settings(_env_file=None, **{k[len("TUMBLEWEED_"):].lower(): v for k, v in vals.items()
+                                       if k.startswith("TUMBLEWEED_") and v}), vals
+
+
 def test_compose_file():
     c = _compose()
     s = c["services"]
-    assert set(s) == {"redis", "api", "worker"}
+    assert set(s) == {"redis", "minio", "minio-init", "api", "worker"}
     redis_cmd = s["redis"]["command"]
     assert isinstance(redis_cmd, list) and redis_cmd[0] == "redis-server"  # exec form
     assert redis_cmd[redis_cmd.index("--appendonly") + 1] == "yes"
     assert redis_cmd[redis_cmd.index("--maxmemory-policy") + 1] == "noeviction"
     assert redis_cmd[redis_cmd.index("--maxmemory") + 1].endswith("gb}")  # bounded, overridable
+    # a password, required (no default): compose refuses to start without one
+    pw = redis_cmd[redis_cmd.index("--requirepass") + 1]
+    assert pw.startswith("${TUMBLEWEED_REDIS_PASSWORD:?")
+    with pytest.raises(KeyError):
+        _interpolate(pw, {})
     assert any(v.split(":")[1] == "/data" for v in s["redis"]["volumes"])
-    for name in ("redis", "api", "worker"):
+    for name in ("redis", "minio", "api", "worker"):
         hc = s[name]["healthcheck"]
         assert isinstance(hc["test"], list) and hc["test"][0] == "CMD"
+    given = {"TUMBLEWEED_REDIS_PASSWORD": "pw", "MINIO_ROOT_PASSWORD": "mpw"}
     for name in ("api", "worker"):
         assert s[name]["depends_on"]["redis"]["condition"] == "service_healthy"
+        assert s[name]["depends_on"]["minio-init"]["condition"] == "service_completed_successfully"
         assert isinstance(s[name]["command"], list)
-        assert "artifacts:/artifacts" in s[name]["volumes"]
+        assert "volumes" not in s[name]  # no shared artifacts volume: everything goes through the store
         env = s[name]["environment"]
-        assert env["TUMBLEWEED_REDIS_URL"].startswith("redis://redis:6379")
+        settings, vals = _settings_of(env, given)
+        assert settings.redis_url == "redis://:pw@redis:6379/0"  # the password reaches every client
+        assert settings.artifacts == "s3://tumbleweed/artifacts" and vals["AWS_ENDPOINT_URL"] == "http://minio:9000"
+        assert vals["AWS_SECRET_ACCESS_KEY"] == "mpw"  # MinIO's root credentials
         assert int(env["TUMBLEWEED_VISIBILITY_TIMEOUT_S"]) > int(env["TUMBLEWEED_HARD_TIME_LIMIT_S"]) \
             > int(env["TUMBLEWEED_SOFT_TIME_LIMIT_S"])
         # the lease, not the visibility timeout, bounds recovery; settings the app accepts
         assert float(env["TUMBLEWEED_LEASE_TTL_S"]) < int(env["TUMBLEWEED_VISIBILITY_TIMEOUT_S"]) / 10
-        from service.core.config import Settings
-
-        Settings(_env_file=None, **{k[len("TUMBLEWEED_"):].lower(): v for k, v in env.items()
-                                    if k.startswith("TUMBLEWEED_") and "${" not in str(v)})
     w = s["worker"]
     assert "container_name" not in w and "ports" not in w  # --scale worker=N
     assert w["command"][:3] == ["celery", "-A", "service.worker"] and "prefork" in w["command"]
     grace = int(str(w["stop_grace_period"]).rstrip("s"))
     assert grace > float(w["environment"]["TUMBLEWEED_WORKER_SOFT_SHUTDOWN_TIMEOUT_S"]) + 10
-    assert set(c["volumes"]) >= {"redis-data", "artifacts"}
+    assert set(c["volumes"]) >= {"redis-data", "minio-data"}
     assert s["api"]["build"]["dockerfile"] == "docker/Dockerfile"
     # the image carries the commit it was built from (provenance; the image has no git)
     assert s["api"]["build"]["args"]["TUMBLEWEED_COMMIT"].startswith("${TUMBLEWEED_COMMIT")
-    assert all(p.startswith("127.0.0.1:") for p in s["api"]["ports"])  # loopback unless changed on purpose
+    for name in ("api", "minio"):  # loopback unless changed on purpose; Redis and MinIO's API not published
+        assert all(p.startswith("127.0.0.1:") for p in s[name].get("ports", []))
+    assert "ports" not in s["redis"]
+    # the bucket is made by mc against the same credentials
+    init = s["minio-init"]
+    assert "mc mb --ignore-existing local/tumbleweed" in init["command"][0]
+    assert init["environment"]["MINIO_ROOT_PASSWORD"] == s["minio"]["environment"]["MINIO_ROOT_PASSWORD"]
+
+
+def test_compose_single_volume_mode():
+    base, over = _compose(), _compose_file("docker-compose.local-volume.yml")
+    for name in ("api", "worker"):
+        env = {**base["services"][name]["environment"], **over["services"][name]["environment"]}
+        settings, _ = _settings_of(env, {"TUMBLEWEED_REDIS_PASSWORD": "pw", "MINIO_ROOT_PASSWORD": "m"})
+        assert settings.artifacts == "file:///artifacts"
+        assert "artifacts:/artifacts" in over["services"][name]["volumes"]
+    assert "artifacts" in over["volumes"]
+
+
+def test_compose_worker_host():
+    c = _compose_file("docker-compose.worker.yml")
+    assert set(c["services"]) == {"worker"}
+    w = c["services"]["worker"]
+    assert w["command"][:2] == ["tumbleweed", "worker"] and "volumes" not in w and "ports" not in w
+    for var in ("TUMBLEWEED_REDIS_URL", "TUMBLEWEED_ARTIFACTS_URL", "AWS_ENDPOINT_URL", "AWS_ACCESS_KEY_ID",
+                "AWS_SECRET_ACCESS_KEY"):
+        assert w["environment"][var].startswith("${" + var + ":?"), var  # required: no silent default
+    # the command it runs exists and takes these settings
+    import argparse
+
+    from service.worker_cli import register
+
+    parser = argparse.ArgumentParser(prog="tumbleweed")
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(w["command"][1:])
+    assert args.command == "worker" and args.concurrency == 1
+    base = _compose()["services"]["worker"]["environment"]
+    for k in ("TUMBLEWEED_SOFT_TIME_LIMIT_S", "TUMBLEWEED_HARD_TIME_LIMIT_S", "TUMBLEWEED_VISIBILITY_TIMEOUT_S",
+              "TUMBLEWEED_LEASE_TTL_S"):
+        assert w["environment"][k] == base[k], k  # same limits as the stack's own workers
 
 
 def test_dockerfile():
