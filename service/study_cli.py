@@ -97,6 +97,8 @@ def _print_summary(res: dict, max_rows: int = 40) -> None:
                 else:
                     print(f"    {f:<36} mu* {block['mu_star'][i]:.4g} +/- {block['mu_star_conf'][i]:.3g}   "
                           f"sigma {block['sigma'][i]:.4g}")
+    for w in res.get("warnings") or []:  # indices the sample cannot resolve, with the N to try
+        print(f"  warning: {w['message']}")
     for name, ranked in sensitivity_ranking(res).items():
         if ranked:
             print(f"  sensitivity ranking, {name}:")

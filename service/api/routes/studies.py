@@ -143,6 +143,10 @@ class StudyResult(BaseModel):
     summary: dict[str, Any]
     sobol: dict[str, Any] | None = Field(description="per response: S1, S1_conf, ST, ST_conf (SALib layout) and intervals")
     morris: dict[str, Any] | None = Field(description="per response: mu, mu_star, sigma, mu_star_conf")
+    warnings: list[dict[str, Any]] = Field(default_factory=list, description="Sobol/Morris indices the sample cannot "
+                                           "resolve (outside [0, 1], or an interval wider than the index), with the "
+                                           "sample size to try: message, response, factor, index, value, conf, "
+                                           "problem, samples, suggested_samples")
     effects: dict[str, Any] = Field(description="per response and factor: low/high group means, swing, Spearman rho")
     noise: dict[str, Any] = Field(default_factory=dict, description="per response: do the differences between cases "
                                   "exceed their Monte Carlo noise (chi^2 test on the cases' standard errors)")
