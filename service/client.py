@@ -48,7 +48,7 @@ import time
 import uuid
 from collections.abc import Callable, Generator, Iterable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar, Union
+from typing import TYPE_CHECKING, Any, Self, TypeVar
 
 import httpx
 from pydantic import BaseModel, ValidationError
@@ -58,9 +58,8 @@ from .models import TERMINAL, FieldError, Problem, RunResult, RunStatus
 if TYPE_CHECKING:  # the study models live with their route (imported on first use: fastapi, celery)
     from .api.routes.studies import StudyResult, StudyStatus
 
-__all__ = ["Client", "AsyncClient", "ServiceError", "ServiceUnreachable", "RunFailed", "StudyFailed",
-           "WaitTimeout", "RetryEvent", "RunStatus", "RunResult", "StudyStatus", "StudyResult", "Problem",
-           "DEFAULT_URL"]
+__all__ = ["DEFAULT_URL", "AsyncClient", "Client", "Problem", "RetryEvent", "RunFailed", "RunResult", "RunStatus",
+           "ServiceError", "ServiceUnreachable", "StudyFailed", "StudyResult", "StudyStatus", "WaitTimeout"]
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +71,7 @@ RUN_ARTIFACTS = {"trajectories": "trajectories.nc", "map": "map.png", "coverage"
 _MAX_WAIT_S = 60.0  # the route's upper bound of ?wait_s= [s]
 
 T = TypeVar("T")
-RunRef = Union[str, RunStatus, RunResult]
+RunRef = str | RunStatus | RunResult
 
 
 def __getattr__(name: str):  # StudyStatus / StudyResult, imported lazily (they pull in the route module)
@@ -245,7 +244,7 @@ class _Sleep:
     seconds: float
 
 
-_Op = Generator[Union[_Call, _Sleep], Any, T]
+_Op = Generator[_Call | _Sleep, Any, T]
 
 # no byte of the request reached the server: safe to retry whatever the method
 _NOT_SENT = (httpx.ConnectError, httpx.ConnectTimeout, httpx.PoolTimeout)
@@ -310,6 +309,7 @@ class _Core:
             replay_safe = method in ("GET", "HEAD", "PUT", "DELETE")
         ok = tuple(ok)
         idem = (headers or {}).get("Idempotency-Key")
+        url = path if "://" in path else self.base_url + path  # for messages (a redirect is absolute)
         attempt = 0
         while True:
             status = retry_after = None
@@ -319,8 +319,8 @@ class _Core:
                 reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
                 if isinstance(exc, _FATAL) or attempt >= self.retries or (
                         not replay_safe and not isinstance(exc, _NOT_SENT)):
-                    raise ServiceUnreachable(f"{method} {self.base_url}{path}: {reason}", reason=reason,
-                                             method=method, url=self.base_url + path) from exc
+                    raise ServiceUnreachable(f"{method} {url}: {reason}", reason=reason, method=method,
+                                             url=url) from exc
                 delay = self._backoff(attempt)
             else:
                 if resp.status_code in ok:
@@ -334,8 +334,7 @@ class _Core:
                 delay = max(self._backoff(attempt), retry_after or 0.0)
             if deadline is not None and time.monotonic() + delay > deadline:
                 if status is None:
-                    raise ServiceUnreachable(f"{method} {self.base_url}{path}: {reason}", reason=reason,
-                                             method=method, url=self.base_url + path)
+                    raise ServiceUnreachable(f"{method} {url}: {reason}", reason=reason, method=method, url=url)
                 raise err
             attempt += 1
             event = RetryEvent(method, path, attempt, delay, status, retry_after, reason, idem)
@@ -516,7 +515,7 @@ class Client(_Core):
         self._http = httpx.Client(base_url=self.base_url, headers=self._headers, timeout=self.timeout,
                                   transport=transport)
 
-    def __enter__(self) -> Client:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -651,7 +650,7 @@ class AsyncClient(_Core):
         self._http = httpx.AsyncClient(base_url=self.base_url, headers=self._headers, timeout=self.timeout,
                                        transport=transport)
 
-    async def __aenter__(self) -> AsyncClient:
+    async def __aenter__(self) -> Self:
         return self
 
     async def __aexit__(self, *exc) -> None:

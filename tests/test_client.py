@@ -21,10 +21,19 @@ import uuid
 import httpx
 import pytest
 import redis
-
 from conftest import ROOT, RedisServer, Worker, live_uvicorn, redis_port, service_env
-from service.client import (AsyncClient, Client, RetryEvent, RunFailed, RunResult, RunStatus, ServiceError,
-                            ServiceUnreachable, WaitTimeout)
+
+from service.client import (
+    AsyncClient,
+    Client,
+    RetryEvent,
+    RunFailed,
+    RunResult,
+    RunStatus,
+    ServiceError,
+    ServiceUnreachable,
+    WaitTimeout,
+)
 
 SMALL = {"mission": {"n_rovers": 4, "duration_sols": 1}}
 
@@ -292,9 +301,9 @@ def test_unreachable_service_raises_after_the_retries():
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     events: list[RetryEvent] = []
-    with Client(f"http://127.0.0.1:{port}", retries=2, backoff_s=0.01, on_retry=events.append) as tw:
-        with pytest.raises(ServiceUnreachable) as ei:
-            tw.run(SMALL)
+    with (Client(f"http://127.0.0.1:{port}", retries=2, backoff_s=0.01, on_retry=events.append) as tw,
+          pytest.raises(ServiceUnreachable) as ei):
+        tw.run(SMALL)
     assert len(events) == 2 and ei.value.status is None and "ConnectError" in ei.value.reason
 
 
@@ -322,6 +331,7 @@ def test_trade_study_notebook_runs(base_url, tmp_path, monkeypatch):
     t0 = time.monotonic()
     NotebookClient(nb, km=km, timeout=300, resources={"metadata": {"path": str(tmp_path)}}).execute()
     took = time.monotonic() - t0
+    nbformat.write(nb, tmp_path / "trade_study.executed.ipynb")  # for a look when it fails
 
     def cell(tag):
         return next(c for c in nb.cells if tag in c.get("metadata", {}).get("tags", []))
@@ -334,7 +344,7 @@ def test_trade_study_notebook_runs(base_url, tmp_path, monkeypatch):
     assert any("image/png" in o.get("data", {}) for o in cell("plot").outputs)  # the plot was drawn
     assert "best: radius" in "".join(o.get("text", "") for o in cell("best").outputs)
     assert (tmp_path / "out" / "map.png").read_bytes()[:4] == b"\x89PNG"
-    print(f"notebook executed in {took:.1f} s")
+    print(f"notebook executed in {took:.1f} s ({tmp_path / 'trade_study.executed.ipynb'})")
 
 
 # ---------------------------------------------------------------------------------------- own stack: 429 / 503
