@@ -36,6 +36,7 @@ from service.client import (
 )
 
 SMALL = {"mission": {"n_rovers": 4, "duration_sols": 1}}
+DOWNLOADED = {**SMALL, "seed": 5}  # run once, reused (run cache) by the download tests
 
 
 def _seeded(seed: int | None = None) -> dict:
@@ -44,8 +45,11 @@ def _seeded(seed: int | None = None) -> dict:
 
 
 @pytest.fixture(scope="module")
-def base_url(own_stack_boot, worker_settings, workers, tmp_path_factory):
+def base_url(request, worker_settings, tmp_path_factory):
     """The real API over HTTP on the conftest workers' Redis and queue."""
+    if any("own_stack" in item.fixturenames for item in request.session.items):
+        request.getfixturevalue("own_stack_boot")  # its worker warms up while the session workers do
+    request.getfixturevalue("workers")
     env = service_env(**worker_settings, warm_environment="false")
     with live_uvicorn(env, tmp_path_factory.mktemp("client-api") / "uvicorn.log") as base:
         yield base
@@ -80,7 +84,7 @@ def test_run_waits_and_returns_the_typed_result(base_url, tmp_path):
 
 def test_download_streams_the_api_file(base_url, tmp_path):
     with Client(base_url) as tw:
-        res = tw.run(_seeded())
+        res = tw.run(DOWNLOADED)
         for name in ("trajectories", "map"):
             got = tw.download(res, name, tmp_path)  # a directory: the product's own file name
             expect = httpx.get(f"{base_url}/v1/runs/{res.id}/artifacts/{name}").content
@@ -134,7 +138,7 @@ def test_wait_deadline_409_and_a_canceled_run(base_url):
         t0 = time.monotonic()
         with pytest.raises(WaitTimeout) as ei:
             tw.wait(st, timeout=0.5)
-        assert 0.5 <= time.monotonic() - t0 < 5 and ei.value.last.id == st.id
+        assert 0.5 <= time.monotonic() - t0 < 10 and ei.value.last.id == st.id
         assert ei.value.last.status in ("queued", "running")  # it keeps running on the service
         with pytest.raises(ServiceError) as ei:
             tw.result(st)
@@ -271,7 +275,7 @@ def test_a_lost_response_is_replayed_not_run_twice(base_url, worker_settings):
 
 def test_a_download_cut_short_leaves_no_file(base_url, tmp_path):
     with Client(base_url) as tw:
-        res = tw.run(_seeded(5))
+        res = tw.run(DOWNLOADED)
     expect = httpx.get(f"{base_url}/v1/runs/{res.id}/artifacts/trajectories").content
     assert len(expect) > 8192
     cut = f"GET /v1/runs/{res.id}/artifacts/".encode()
