@@ -1,4 +1,4 @@
-"""``tumbleweed capella init|run|fetch|show|sweep`` (registered through the ``tumbleweed.commands`` entry point).
+"""``tumbleweed capella init|run|fetch|show|sweep|optimize`` (registered through the ``tumbleweed.commands`` entry point).
 
 Exit codes (the same for every sub-command; in every non-zero case the model files are unchanged):
 
@@ -7,7 +7,8 @@ Exit codes (the same for every sub-command; in every non-zero case the model fil
   or ambiguous, a model that cannot be written (checked before submitting), or a value the service
   refused (HTTP 422, named by element, group and property);
 * 3 the service is unreachable or refused the request (connection, authentication, server error);
-* 4 the run timed out (it keeps running: the message gives the ``fetch`` command), failed or was canceled;
+* 4 the run timed out (it keeps running: the message gives the ``fetch`` command), failed or was canceled
+  (``optimize``: the study timed out, failed or was canceled);
 * 5 the run succeeded but the model could not be saved (files restored, temporary files removed; the message
   gives the run id and the ``fetch`` command).
 """
@@ -31,7 +32,7 @@ def _report(fn):
     def wrapper(args):
         from .client import Progress, RunFailed, RunTimeout, ServiceError
         from .mapping import BridgeError
-        from .mbse_adapter import VariantsFailed, WriteFailed
+        from .mbse_adapter import OptimizationFailed, VariantsFailed, WriteFailed
 
         if args.quiet:
             log = lambda *a: None  # noqa: E731
@@ -49,7 +50,8 @@ def _report(fn):
             print("tumbleweed capella: %s\nthe model was not changed" % exc, file=sys.stderr)
             return EXIT_MODEL
         except ServiceError as exc:
-            code = EXIT_RUN if isinstance(exc, (RunFailed, RunTimeout, VariantsFailed)) else EXIT_SERVICE
+            code = EXIT_RUN if isinstance(exc, (RunFailed, RunTimeout, VariantsFailed, OptimizationFailed)) \
+                else EXIT_SERVICE
             print("tumbleweed capella: %s\nthe model was not changed" % exc, file=sys.stderr)
             return code
 
@@ -122,6 +124,29 @@ def _sweep(args, log, progress):
     return 0
 
 
+@_report
+def _optimize(args, log, progress):
+    from .mbse_adapter import optimize_component
+
+    if args.local and args.study:
+        from .mapping import BridgeError
+
+        raise BridgeError("--study ID takes an existing service study's result: it cannot be combined with --local")
+    pvs, csv_path, applied = optimize_component(
+        args.model, maximize=args.maximize, minimize=args.minimize, constraints=args.constraint, factors=args.factor,
+        use_thresholds=not args.no_thresholds, budget_cases=args.budget_cases,
+        budget_rover_steps=args.budget_rover_steps, seed=args.seed, algorithm=args.algorithm, batch=args.batch,
+        reevaluate_rovers=args.reevaluate_rovers, apply_design=args.apply_design,
+        client=None if args.local else _client(args), local=args.local, study_id=args.study, mission=args.mission,
+        timeout_s=args.timeout, log=log, progress=progress, **_where(args))
+    for pv in pvs:
+        print("%s = %s" % (pv.name, pv.value))
+    print("front_csv_path = %s" % csv_path)
+    for line in applied:
+        print("applied: %s" % line)
+    return 0
+
+
 def _common(p, service=True):
     p.add_argument("model", metavar="MODEL.aird", help="the Capella model's .aird file")
     who = p.add_mutually_exclusive_group(required=True)
@@ -167,3 +192,36 @@ def register(subparsers) -> None:
                          "repeat for a full-factorial sweep")
     ps.add_argument("--csv", help="also write one CSV row per variant here")
     ps.set_defaults(func=_sweep)
+    po = sub.add_parser("optimize", help="optimisation study: the design that meets SwarmSim.Thresholds with the best "
+                                         "objectives, written to SwarmSim.Optimization (+ the front as CSV)",
+                        description="Search the design space for the best objectives under constraints (by default "
+                                    "the element's SwarmSim.Thresholds), on the service or --local. Writes "
+                                    "SwarmSim.Optimization on the element and the Pareto front as CSV beside the "
+                                    "model; SwarmSim.Design changes only with --apply-design.")
+    _common(po)
+    po.add_argument("--maximize", action="append", default=[], metavar="PATH",
+                    help="response to maximize: a result name (distance_km_avg) or a dotted result path "
+                         "(statistics.distance_km.avg); 1-3 objectives with --minimize")
+    po.add_argument("--minimize", action="append", default=[], metavar="PATH", help="response to minimize")
+    po.add_argument("--constraint", action="append", default=[], metavar="'PATH <= V'",
+                    help="constraint 'PATH <= V' or 'PATH >= V' (repeatable), on top of SwarmSim.Thresholds")
+    po.add_argument("--no-thresholds", action="store_true", help="do not turn SwarmSim.Thresholds into constraints")
+    po.add_argument("--factor", action="append", default=[], metavar="NAME=LO:HI[:log|:int] | NAME=a,b,c",
+                    help="varied parameter (Capella or API name) with a range or levels (repeatable; default: "
+                         "radius_m and mass_kg from 1/1.5 to 1.5 times the model's values)")
+    po.add_argument("--budget-cases", type=int, default=None, metavar="N",
+                    help="evaluations (default: SwarmSim.OptimizationSetup's budget_cases, else 30)")
+    po.add_argument("--budget-rover-steps", type=int, default=None, metavar="N", help="rover-step budget")
+    po.add_argument("--seed", type=int, default=None, help="study seed (default: the model's seed)")
+    po.add_argument("--algorithm", choices=("auto", "tpe", "nsga2", "gp", "random"), default=None,
+                    help="optimiser (default auto)")
+    po.add_argument("--batch", type=int, default=None, metavar="N", help="candidates asked for at once")
+    po.add_argument("--reevaluate-rovers", type=int, default=None, metavar="N",
+                    help="rovers of the re-evaluation of the front's candidates")
+    po.add_argument("--apply-design", action="store_true",
+                    help="also write the recommended values into SwarmSim.Design (SwarmSim.Mission for mission "
+                         "parameters)")
+    po.add_argument("--local", action="store_true", help="run the study in this process (no service)")
+    po.add_argument("--study", metavar="ID", help="write the result of an existing service study (after a timeout or a "
+                                                  "failed save) instead of starting one")
+    po.set_defaults(func=_optimize)

@@ -26,7 +26,7 @@ import urllib.parse
 import urllib.request
 
 __all__ = ["ServiceClient", "ServiceError", "ServiceUnreachable", "ProblemError", "RunTimeout", "RunFailed",
-           "Progress", "progress_line", "DEFAULT_URL", "TERMINAL"]
+           "StudyTimeout", "StudyFailed", "Progress", "progress_line", "DEFAULT_URL", "TERMINAL"]
 
 DEFAULT_URL = "http://127.0.0.1:8000"
 TERMINAL = ("succeeded", "failed", "canceled")
@@ -75,6 +75,27 @@ class RunFailed(ServiceError):
         err = run.get("error") or {}
         what = err.get("detail") or err.get("title") or "no detail"
         super().__init__("run %s ended %s: %s" % (run.get("id"), run.get("status"), what))
+
+
+class StudyTimeout(ServiceError):
+    """The study did not finish in time; it keeps running on the service (``study_id``)."""
+
+    def __init__(self, study_id, waited_s, last, hint=None):
+        self.study_id, self.waited_s, self.last, self.hint = study_id, waited_s, last, hint
+        frac = ((last or {}).get("progress") or {}).get("fraction")
+        msg = "study %s did not finish within %.0f s (last status %s%s); it keeps running on the service" % (
+            study_id, waited_s, (last or {}).get("status", "?"),
+            ", %.0f %% done" % (100 * frac) if isinstance(frac, (int, float)) else "")
+        msg += ": write its result into the model later with\n  %s" % hint if hint else ""
+        super().__init__(msg)
+
+
+class StudyFailed(ServiceError):
+    def __init__(self, study):
+        self.study = study
+        err = study.get("error") or {}
+        what = err.get("detail") or err.get("title") or study.get("status_text") or "no detail"
+        super().__init__("study %s ended %s: %s" % (study.get("id"), study.get("status"), what))
 
 
 class ServiceClient:
@@ -196,6 +217,51 @@ class ServiceClient:
             rest = delay - (clock() - t)
             if rest > 0.01 and last.get("status") not in ("succeeded", "failed", "canceled"):
                 sleep(rest)  # a service without long polling answered at once
+            interval = min(self.poll_max_s, interval * 1.5)
+
+    # ------------------------------------------------------------------ studies
+
+    def submit_study(self, spec):
+        """``POST /v1/studies``; returns the study status JSON (``id``, ``status``, ``progress``)."""
+        status, hdrs, body, _ = self._request("POST", "/v1/studies", spec)
+        if not isinstance(body, dict) or not body.get("id"):
+            raise ServiceError("unexpected answer to POST /v1/studies (HTTP %s): %r" % (status, body))
+        body.setdefault("_retry_after", _retry_after(hdrs))
+        return body
+
+    def study_status(self, study_id):
+        """``GET /v1/studies/{id}``."""
+        _, hdrs, body, _ = self._request("GET", "/v1/studies/%s" % urllib.parse.quote(str(study_id)))
+        if not isinstance(body, dict) or "status" not in body:
+            raise ServiceError("unexpected answer to GET /v1/studies/%s: %r" % (study_id, body))
+        body["_retry_after"] = _retry_after(hdrs)
+        return body
+
+    def study_result(self, study_id):
+        """``GET /v1/studies/{id}/result`` (a :class:`ProblemError` 409 while not finished)."""
+        _, _, body, _ = self._request("GET", "/v1/studies/%s/result" % urllib.parse.quote(str(study_id)))
+        if not isinstance(body, dict):
+            raise ServiceError("unexpected answer to GET /v1/studies/%s/result: %r" % (study_id, body))
+        return body
+
+    def wait_study(self, study_id, timeout_s=None, progress=None, sleep=time.sleep, clock=time.monotonic):
+        """Poll the study until it is terminal (back-off as :meth:`wait`); returns the final status JSON or
+        raises :class:`StudyFailed` / :class:`StudyTimeout`. ``progress(status_json)`` after every poll."""
+        timeout_s = self.timeout_s if timeout_s is None else float(timeout_s)
+        t0, interval = clock(), self.poll_initial_s
+        while True:
+            last = self.study_status(study_id)
+            if progress is not None:
+                progress(last)
+            st = last.get("status")
+            if st == "succeeded":
+                return last
+            if st in ("failed", "canceled"):
+                raise StudyFailed(last)
+            waited = clock() - t0
+            if waited >= timeout_s:
+                raise StudyTimeout(study_id, waited, last)
+            sleep(min(interval, max(0.05, timeout_s - waited)))
             interval = min(self.poll_max_s, interval * 1.5)
 
     def run(self, params, timeout_s=None, progress=None):

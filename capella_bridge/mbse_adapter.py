@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import itertools
 import os
+import re
 import warnings
 
 from . import mapping as m
@@ -25,7 +26,8 @@ from .client import ProblemError, Progress, RunTimeout, ServiceClient, ServiceEr
 
 __all__ = ["open_model", "find_component", "find_mission", "element_pvs", "read_inputs", "write_group",
            "init_component", "run_component", "fetch_component", "sweep_component", "show_results", "check_writable", "save_model",
-           "describe_element", "LAYERS", "SWEEP_PREFIX", "VariantsFailed", "WriteFailed", "InputRejected"]
+           "describe_element", "LAYERS", "SWEEP_PREFIX", "VariantsFailed", "WriteFailed", "InputRejected",
+           "optimize_component", "OptimizationFailed"]
 
 SWEEP_PREFIX = "SwarmSim.Sweep."
 #: Arcadia levels the bridge works on: capellambse attribute -> name for messages.
@@ -617,3 +619,248 @@ def sweep_component(model_path, component=None, vary=(), csv_path=None, client=N
     save_model(model, model_path)
     log("wrote %d %s* groups on '%s' and saved the model" % (len(written), SWEEP_PREFIX, _label(rover)))
     return rows
+
+
+# ----------------------------------------------------------------------------- optimize
+
+class OptimizationFailed(ServiceError):
+    """The optimisation study failed, was canceled or timed out (exit 4); the model is unchanged."""
+
+
+def _study_progress(progress):
+    """A ``wait_study`` callback that shows one line per phase / 10 % of the cases."""
+    state = {"last": None}
+
+    def cb(st):
+        p = st.get("progress") or {}
+        frac = p.get("fraction")
+        bucket = int(10 * frac) if isinstance(frac, (int, float)) else None
+        key = (st.get("status"), bucket)
+        if key != state["last"]:
+            state["last"] = key
+            extra = ""
+            if isinstance(p.get("cases_total"), int):
+                extra = " (%s of %s cases ended)" % (p.get("cases_succeeded", 0) + p.get("cases_failed", 0),
+                                                     p["cases_total"])
+            progress.phase("study %s: %s%s" % (st.get("id"), st.get("status"), extra))
+    return cb
+
+
+def _code_commit():
+    env = os.environ.get("TUMBLEWEED_COMMIT")
+    if env:
+        return env
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=os.path.dirname(os.path.abspath(__file__)))
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _study_errors(exc_errors, objs, cons, facs, origin):
+    from . import optimize as o
+
+    return ["  - %s: %s" % (o.locate_study_field(e.get("field"), objs, cons, facs, origin), e.get("message"))
+            for e in exc_errors]
+
+
+def run_optimization_local(spec, log=print):
+    """The study in this process (sim_core's ``run_optimization`` with ``LocalSimulationModel``); a
+    :class:`ValueError` carrying ``errors`` (``sim_core.studies.StudyError``) for a spec it refuses."""
+    from sim_core.studies import parse_spec
+    from sim_core.studies.optimize import run_optimization
+    from sim_core.studies.runner import LocalSimulationModel
+
+    parsed = parse_spec(spec)
+    return run_optimization(parsed, LocalSimulationModel(metrics=parsed.needs_metrics))
+
+
+def _local_digest(spec):
+    import hashlib
+    import json
+
+    return "local-" + hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _front_csv_path(model_path, elem):
+    """``<model>.<element>.optimization.csv`` beside the .aird (the name recorded in the model)."""
+    stem = os.path.splitext(os.path.basename(os.fspath(model_path)))[0]
+    slug = re.sub(r"[^A-Za-z0-9]+", "_", _label(elem)).strip("_") or elem.uuid
+    return "%s.%s.optimization.csv" % (stem, slug)
+
+
+def _set_input_pv(group, pv, describe=None):
+    """Set one input PV in ``group`` in memory (replaced when the kind changes); nothing else is touched."""
+    cls = pv.kind + "PropertyValue"
+    old = next((x for x in group.property_values if x.name == pv.name), None)
+    if old is not None and type(old).__name__ == cls:
+        if old.value != pv.value:
+            old.value = pv.value
+        return old
+    if old is not None:
+        group.property_values.remove(old)
+    new = group.property_values.create(cls, name=pv.name, value=pv.value)
+    if describe:
+        _set_description(new, describe)
+    return new
+
+
+def _apply_design(rover, mission, changes):
+    """``--apply-design``: each recommended value into the element's OWN group (a value that came from an
+    applied, shared group gets an override in the element's own group: the shared one is never changed)."""
+    done = []
+    for group_name, prop, pv in changes:
+        target = mission if group_name == m.MISSION_GROUP else rover
+        own = [g for g in target.property_value_groups if g.name == group_name]
+        group = own[0] if own else target.property_value_groups.create(name=group_name)
+        _set_input_pv(group, pv, m.param_description(group_name, prop))
+        done.append("%s.%s = %s on '%s'" % (group_name, prop, pv.value, _label(target)))
+    return done
+
+
+def optimize_component(model_path, component=None, maximize=(), minimize=(), constraints=(), factors=(),
+                       use_thresholds=True, budget_cases=None, budget_rover_steps=None, seed=None, algorithm=None,
+                       batch=None, reevaluate_rovers=None, apply_design=False, client=None, local=False,
+                       study_id=None, mission=None, layer=None, uuid=None, timeout_s=None, log=print, progress=None):
+    """``tumbleweed capella optimize``: read the model (and its ``SwarmSim.OptimizationSetup``, which the
+    arguments override), check every option, check the model is writable, run the optimisation study
+    (on the service, ``local`` in this process, or take the result of ``study_id``), then write
+    ``SwarmSim.Optimization`` (and, with ``apply_design``, the recommended values into ``SwarmSim.Design`` /
+    ``SwarmSim.Mission``) and the front CSV beside the model, and save once. Returns
+    ``(pvs, csv_path, applied)``."""
+    from . import optimize as o
+
+    model = open_model(model_path)
+    inp = read_inputs(model, component, mission, layer, uuid)
+    rover, mel = inp["rover"], inp["mission"]
+    setup = o.setup_options(element_pvs(rover).groups.get(o.SETUP_GROUP), _label(rover))
+    if not maximize and not minimize:  # objectives: the command line's, else the setup group's
+        maximize, minimize = setup.get("maximize", []), setup.get("minimize", [])
+    constraints = list(constraints or []) or setup.get("constraints", [])
+    factors = list(factors or []) or setup.get("factors", [])
+    budget_cases = budget_cases if budget_cases is not None else setup.get("budget_cases")
+    budget_rover_steps = budget_rover_steps if budget_rover_steps is not None else setup.get("budget_rover_steps")
+    seed = seed if seed is not None else setup.get("seed")
+    algorithm = algorithm or setup.get("algorithm")
+    reevaluate_rovers = reevaluate_rovers or setup.get("reevaluate_rovers")
+    use_thresholds = use_thresholds and setup.get("use_thresholds", True)
+    apply_design = apply_design or setup.get("apply_design", False)
+    objs, cons, facs = o.parse_options(maximize, minimize, constraints, factors, inp["thresholds"], inp["params"],
+                                       budget_cases, budget_rover_steps, algorithm, use_thresholds)
+    spec = o.build_spec(inp["params"], objs, cons, facs, budget_cases, budget_rover_steps, seed, algorithm, batch,
+                        reevaluate_rovers, name="capella optimize %s" % _label(rover))
+    check_writable(model_path)
+    log("model %s: component '%s', mission element '%s'" % (model_path, _label(rover), _label(mel)))
+    log("optimising %s over %s subject to %s, budget %d cases" % (
+        ", ".join("%s %s" % (x.sense, x.label) for x in objs), ", ".join(o._factor_text(f) for f in facs),
+        ", ".join("%s %s %g" % (c.label, c.op, c.value) for c in cons) or "no constraints",
+        spec["design"]["budget"]["cases"]))
+    progress = progress or Progress(log)
+    client = client or (None if local else ServiceClient())
+    hint = None
+    if local:
+        from sim_core.studies import StudyError
+
+        progress.phase("optimising in this process")
+        try:
+            result = run_optimization_local(spec, log)
+        except StudyError as exc:
+            raise InputRejected("the optimisation study was refused:\n%s"
+                                % "\n".join(_study_errors(exc.errors, objs, cons, facs, inp["origin"]))) from None
+        finally:
+            progress.end()
+        import sim_core
+
+        prov = {"mode": "local", "study_id": _local_digest(spec), "code_version": sim_core.__version__,
+                "code_commit": _code_commit()}
+    else:
+        if study_id is None:
+            progress.phase("submitting the study to %s" % client.base_url)
+            try:
+                sub = client.submit_study(spec)
+            except ProblemError as exc:
+                if exc.status == 422:
+                    raise InputRejected("the service refused the optimisation study (HTTP 422):\n%s"
+                                        % "\n".join(_study_errors(exc.errors, objs, cons, facs, inp["origin"]))
+                                        or str(exc)) from None
+                raise
+            study_id = sub["id"]
+            progress.note("study %s: %s" % (study_id, o.dashboard_url(client.base_url, study_id)))
+        import shlex
+
+        hint = "tumbleweed capella optimize %s --uuid %s --study %s (with the same options)" % (
+            shlex.quote(os.fspath(model_path)), rover.uuid, study_id)
+        from .client import StudyFailed, StudyTimeout
+
+        try:
+            client.wait_study(study_id, timeout_s=timeout_s, progress=_study_progress(progress))
+            result = client.study_result(study_id)
+        except StudyTimeout as exc:
+            raise OptimizationFailed("%s; write its result into the model later with\n  %s" % (exc, hint)) from None
+        except StudyFailed as exc:
+            raise OptimizationFailed(str(exc)) from None
+        finally:
+            progress.end()
+        prov = {"mode": "service", "study_id": study_id, "service_url": client.base_url}
+        sprov = result.get("provenance") or (result.get("optimization") or {}).get("provenance") or {}
+        prov["code_version"] = sprov.get("sim_core_version") or sprov.get("code_version")
+        prov["code_commit"] = sprov.get("code_commit") or sprov.get("commit")
+        prov["timestamp"] = result.get("finished_at")
+    opt = result.get("optimization")
+    if not isinstance(opt, dict):
+        raise OptimizationFailed("the study result has no 'optimization' block (is it an optimisation study?)")
+    csv_name = _front_csv_path(model_path, rover)
+    values = o.recommended_values(opt, facs) if opt.get("recommended") else {}
+    applied = []
+    if apply_design and values:
+        applied = _apply_design(rover, mel, o.design_changes(values, facs))
+    pvs = o.optimization_pvs(opt, objs, cons, facs, prov, csv_name, applied=bool(applied))
+    own = [g for g in rover.property_value_groups if g.name == o.OPT_GROUP]
+    stale = [pv.name for pv in own[0].property_values] if own else []
+    group = write_group(rover, o.OPT_GROUP, pvs, absent=stale, describe=o.describe)
+    _set_description(group, "Written by `tumbleweed capella optimize`: the recommended design, its results with "
+                            "intervals, the front CSV and provenance (SwarmSim.Design is changed only with "
+                            "--apply-design)")
+    csv_path = os.path.join(os.path.dirname(os.path.abspath(os.fspath(model_path))), csv_name)
+    _save_with_csv(model, model_path, csv_path, o.front_csv(opt, objs, cons, facs),
+                   hint if prov["mode"] == "service" else None, prov["study_id"])
+    log("wrote %d values to %s on '%s'%s, the front (%d points) to %s, and saved the model" % (
+        len(pvs), o.OPT_GROUP, _label(rover), (" and " + "; ".join(applied)) if applied else "",
+        len(opt.get("front") or []), csv_path))
+    if apply_design and not values:
+        log("no feasible design: SwarmSim.Design was not changed")
+    return pvs, csv_path, applied
+
+
+def _save_with_csv(model, model_path, csv_path, text, hint=None, study_id=None):
+    """Write the front CSV (atomically), then save the model; a failed save also puts the CSV's earlier
+    bytes back (or removes it), so the folder is as before."""
+    old = None
+    if os.path.exists(csv_path):
+        with open(csv_path, "rb") as fh:
+            old = fh.read()
+    tmp = csv_path + ".tmp"
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, csv_path)
+    except OSError as exc:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise WriteFailed("cannot write the front CSV %s: %s" % (csv_path, exc)) from None
+    try:
+        save_model(model, model_path)
+    except WriteFailed as exc:
+        if old is None:
+            os.remove(csv_path)
+        else:
+            with open(csv_path, "wb") as fh:
+                fh.write(old)
+        msg = str(exc)
+        if hint:
+            msg += "\nthe study %s succeeded; its result stays on the service; write it into the model later " \
+                   "with:\n  %s" % (study_id, hint)
+        raise WriteFailed(msg, study_id) from None
