@@ -22,7 +22,7 @@ import os
 from . import client as service
 from . import mapping, safety
 
-__all__ = ["run", "init", "read_inputs", "element_pvs", "find_mission", "ACCEPTED", "layer_of"]
+__all__ = ["run", "init", "optimize", "read_inputs", "element_pvs", "find_mission", "ACCEPTED", "layer_of"]
 
 #: simplified-API class name -> Arcadia level; Python4Capella's ``EObject.get_class`` returns these for
 #: components and actors (``PhysicalSystem`` / ``PhysicalActor`` are NOT PhysicalComponent subclasses).
@@ -33,7 +33,7 @@ ACCEPTED = {"System": "sa", "SystemActor": "sa", "SystemComponent": "sa",
 _KIND = {"FloatPropertyValue": "Float", "IntegerPropertyValue": "Integer", "StringPropertyValue": "String",
          "BooleanPropertyValue": "Boolean", "EnumerationPropertyValue": "Enumeration"}
 
-TITLE, INIT_TITLE = "Run Swarm Simulation", "Init Swarm Simulation"
+TITLE, INIT_TITLE, OPT_TITLE = "Run Swarm Simulation", "Init Swarm Simulation", "Optimize Swarm Design"
 
 
 def layer_of(elem):
@@ -156,10 +156,10 @@ def _own_group(api, elem, name):
     return group, True
 
 
-def write_results(api, elem, pvs, absent):
+def write_results(api, elem, pvs, absent, group_name=mapping.RESULTS_GROUP, describe=mapping.describe):
     """Inside the write transaction: create/update the element's OWN ``SwarmSim.Results`` (never a group it
     applies from a package), with unit and meaning as descriptions; stale bridge results are removed."""
-    group, _ = _own_group(api, elem, mapping.RESULTS_GROUP)
+    group, _ = _own_group(api, elem, group_name)
     owned = group.get_owned_property_values()
     existing = dict((pv.get_name(), pv) for pv in owned)
     names = set(r.name for r in pvs)
@@ -168,14 +168,14 @@ def write_results(api, elem, pvs, absent):
         old = existing.get(rec.name)
         if old is not None and old.get_kind() == cls:
             old.set_value(rec.value)
-            _set_description(old, mapping.describe(rec.name))
+            _set_description(old, describe(rec.name))
             continue
         if old is not None:
             owned.remove(old)
         pv = api["PropertyValue"](None, cls)
         pv.set_name(rec.name)
         pv.set_value(rec.value)
-        pv.set_description(mapping.describe(rec.name))
+        pv.set_description(describe(rec.name))
         owned.add(pv)
     for name, pv in existing.items():
         if name not in names and (name in absent or mapping.is_result_name(name)):
@@ -366,3 +366,174 @@ def _is_owner(owner, elem):
             return True
         e = e.get_container()
     return False
+
+
+# ----------------------------------------------------------------------------- optimize
+
+def _set_input(api, elem, group_name, rec, desc):
+    """Inside the transaction: one input PV into the element's OWN group (an applied shared group is never
+    changed: the own value overrides it)."""
+    group, _ = _own_group(api, elem, group_name)
+    owned = group.get_owned_property_values()
+    cls = rec.kind + "PropertyValue"
+    old = next((pv for pv in owned if pv.get_name() == rec.name), None)
+    if old is not None and old.get_kind() == cls:
+        old.set_value(rec.value)
+        return
+    if old is not None:
+        owned.remove(old)
+    pv = api["PropertyValue"](None, cls)
+    pv.set_name(rec.name)
+    pv.set_value(rec.value)
+    if desc:
+        pv.set_description(desc)
+    owned.add(pv)
+
+
+def _run_local(spec):
+    from .mbse_adapter import run_optimization_local
+
+    return run_optimization_local(spec)
+
+
+def optimize(api, out=print, timeout_s=None):
+    """The "Optimize Swarm Design" button: the same study as ``tumbleweed capella optimize`` with the options
+    of the element's ``SwarmSim.OptimizationSetup`` group (default: maximize ``distance_km_avg``, the
+    thresholds as constraints, radius and mass around the design's values); the service computes it
+    (``TUMBLEWEED_OPTIMIZE_LOCAL=1``: in Capella's Python, when sim_core is installed there). Writes
+    ``SwarmSim.Optimization`` (and, with ``apply_design = true`` in the setup group, the recommended values
+    into ``SwarmSim.Design``) in ONE transaction, the front CSV beside the model, then saves. Returns the PVs."""
+    from . import optimize as o
+
+    elem = _selected(api, out, OPT_TITLE)
+    if elem is None:
+        return None
+    model, aird_path = open_model(api, elem)
+    se = model.get_system_engineering()
+    path = _file_path(api, aird_path)
+    local = os.environ.get("TUMBLEWEED_OPTIMIZE_LOCAL", "") not in ("", "0")
+    try:
+        mission, params, origin, thresholds = read_inputs(api, elem, se)
+        setup = o.setup_options(element_pvs(elem).groups.get(o.SETUP_GROUP), _label(elem))
+        maximize, minimize = setup.get("maximize", []), setup.get("minimize", [])
+        if not maximize and not minimize:
+            maximize = ["distance_km_avg"]
+        objs, cons, facs = o.parse_options(maximize, minimize, setup.get("constraints", []), setup.get("factors", []),
+                                           thresholds, params, setup.get("budget_cases"),
+                                           setup.get("budget_rover_steps"), setup.get("algorithm"),
+                                           setup.get("use_thresholds", True))
+        spec = o.build_spec(params, objs, cons, facs, setup.get("budget_cases"), setup.get("budget_rover_steps"),
+                            setup.get("seed"), setup.get("algorithm"), None, setup.get("reevaluate_rovers"),
+                            name="Capella button: %s" % _label(elem))
+        if path is None:
+            raise mapping.BridgeError("the model's file could not be located: the front CSV is written beside it")
+        safety.check_writable(path)
+    except (mapping.BridgeError, safety.ModelNotWritable) as exc:
+        out("%s: %s\nnothing was submitted, nothing was written" % (OPT_TITLE, exc))
+        return None
+    out("%s: [%s] '%s': %s; constraints: %s" % (OPT_TITLE, layer_of(elem), _label(elem),
+                                               ", ".join("%s %s" % (x.sense, x.label) for x in objs),
+                                               ", ".join("%s %s %g" % (c.label, c.op, c.value) for c in cons) or "none"))
+    progress = service.Progress(out)
+    if local:
+        progress.phase("optimising in this process")
+        try:
+            result = _run_local(spec)
+        except ValueError as exc:  # sim_core's StudyError
+            out("%s: the optimisation study was refused:" % OPT_TITLE)
+            for e in getattr(exc, "errors", None) or [{"field": "", "message": str(exc)}]:
+                out("  -> %s: %s" % (o.locate_study_field(e.get("field"), objs, cons, facs, origin), e.get("message")))
+            out("nothing was written")
+            return None
+        finally:
+            progress.end()
+        import hashlib
+        import json
+
+        prov = {"mode": "local", "study_id": "local-" + hashlib.sha256(json.dumps(spec, sort_keys=True, default=str)
+                                                                      .encode()).hexdigest()[:16]}
+        import sim_core
+
+        from .mbse_adapter import _code_commit
+
+        prov.update(code_version=sim_core.__version__, code_commit=_code_commit())
+    else:
+        c = service.ServiceClient(timeout_s=timeout_s or float(os.environ.get("TUMBLEWEED_TIMEOUT_S", "1800")))
+        progress.phase("submitting the study to %s" % c.base_url)
+        try:
+            sid = c.submit_study(spec)["id"]
+            progress.note("study %s: %s" % (sid, o.dashboard_url(c.base_url, sid)))
+            c.wait_study(sid, progress=lambda st: progress.phase("study %s: %s %s" % (
+                sid, st.get("status"), st.get("status_text") or "")))
+            result = c.study_result(sid)
+        except service.ProblemError as exc:
+            out("%s: %s" % (OPT_TITLE, exc))
+            for e in exc.errors:
+                out("  -> %s: %s" % (o.locate_study_field(e.get("field"), objs, cons, facs, origin), e.get("message")))
+            out("nothing was written")
+            return None
+        except service.ServiceError as exc:
+            out("%s: %s -- nothing was written" % (OPT_TITLE, exc))
+            return None
+        finally:
+            progress.end()
+        sprov = result.get("provenance") or {}
+        prov = {"mode": "service", "study_id": sid, "service_url": c.base_url, "timestamp": result.get("finished_at"),
+                "code_version": sprov.get("sim_core_version"), "code_commit": sprov.get("code_commit")}
+    opt = result.get("optimization")
+    if not isinstance(opt, dict):
+        out("%s: the study result has no 'optimization' block -- nothing was written" % OPT_TITLE)
+        return None
+    folder = os.path.dirname(os.path.abspath(path))
+    stem = os.path.splitext(os.path.basename(path))[0]
+    import re
+
+    csv_name = "%s.%s.optimization.csv" % (stem, re.sub(r"[^A-Za-z0-9]+", "_", _label(elem)).strip("_") or elem.get_id())
+    values = o.recommended_values(opt, facs) if opt.get("recommended") else {}
+    changes = o.design_changes(values, facs) if setup.get("apply_design") and values else []
+    pvs = o.optimization_pvs(opt, objs, cons, facs, prov, csv_name, applied=bool(changes))
+    stale = []
+    for g in _own_groups(elem):
+        if g.get_name() == o.OPT_GROUP:
+            stale = [pv.get_name() for pv in g.get_owned_property_values()]
+
+    def edit():
+        write_results(api, elem, pvs, stale, group_name=o.OPT_GROUP, describe=o.describe)
+        for group_name, prop, rec in changes:
+            _set_input(api, mission if group_name == mapping.MISSION_GROUP else elem, group_name, rec,
+                       mapping.param_description(group_name, prop))
+
+    progress.phase("writing the optimisation result")
+    csv_path = os.path.join(folder, csv_name)
+    old = None
+    if os.path.exists(csv_path):
+        with open(csv_path, "rb") as fh:
+            old = fh.read()
+    _write_transaction(model, edit)
+    try:
+        with open(csv_path + ".tmp", "w", encoding="utf-8", newline="") as fh:
+            fh.write(o.front_csv(opt, objs, cons, facs))
+        os.replace(csv_path + ".tmp", csv_path)
+        _save(model, path)
+    except Exception as exc:  # noqa: BLE001 - put the CSV back; the study stays on the service
+        for p in (csv_path + ".tmp",) + (() if old is not None else (csv_path,)):
+            if os.path.exists(p):
+                os.remove(p)
+        if old is not None:
+            with open(csv_path, "wb") as fh:
+                fh.write(old)
+        cause = exc.cause if isinstance(exc, safety.SaveFailed) else exc
+        out("%s: the model could not be saved (%s: %s)%s" % (
+            OPT_TITLE, type(cause).__name__, cause, "" if local else "; the study %s succeeded, write it later "
+            "with:\n  tumbleweed capella optimize %s --uuid %s --study %s" % (prov["study_id"], path, elem.get_id(),
+                                                                            prov["study_id"])))
+        return None
+    finally:
+        progress.end()
+    for rec in pvs:
+        out("  %s = %s" % (rec.name, rec.value))
+    for group_name, prop, rec in changes:
+        out("  applied: %s.%s = %s" % (group_name, prop, rec.value))
+    out("%s: %d values written to %s, the front to %s, and the model saved" % (OPT_TITLE, len(pvs), o.OPT_GROUP,
+                                                                              csv_path))
+    return pvs
