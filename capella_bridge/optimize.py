@@ -41,6 +41,11 @@ DEFAULT_BUDGET_CASES = 30
 #: default factors: (API name, Capella property) spread x/1.5 .. 1.5x around the model's value
 DEFAULT_FACTORS = ("rover.radius_m", "rover.mass_kg")
 DEFAULT_SPREAD = 1.5
+#: how messages name the options (the command line's)
+OPTION_NAMES = {"maximize": "--maximize", "minimize": "--minimize", "constraint": "--constraint", "factor": "--factor"}
+#: ... and the button's (the properties of SwarmSim.OptimizationSetup)
+SETUP_NAMES = {k: "%s %s" % (SETUP_GROUP, v) for k, v in
+               (("maximize", "maximize"), ("minimize", "minimize"), ("constraint", "constraints"), ("factor", "factors"))}
 
 
 class OptionErrors(m.BridgeError):
@@ -141,7 +146,7 @@ def resolve_response(text):
 _CONSTRAINT = re.compile(r"^\s*([^\s<>=]+)\s*(<=|>=)\s*(\S+)\s*$")
 
 
-def parse_constraint(text):
+def parse_constraint(text, option="--constraint"):
     """``"PATH <= V"`` / ``"PATH >= V"`` -> :class:`Constraint` (a :class:`ValueError` says why not)."""
     mt = _CONSTRAINT.match(text or "")
     if not mt:
@@ -154,7 +159,7 @@ def parse_constraint(text):
         raise ValueError("the limit %r is not a number" % mt.group(3)) from None
     if not math.isfinite(value):
         raise ValueError("the limit must be finite")
-    return Constraint(path, mt.group(2), value, label, "--constraint %s" % text)
+    return Constraint(path, mt.group(2), value, label, "%s %s" % (option, text))
 
 
 def thresholds_to_constraints(thresholds):
@@ -181,7 +186,7 @@ def _prop_of(api):
     return g[1].prop if g else None
 
 
-def parse_factor(text):
+def parse_factor(text, option_name="--factor"):
     """``NAME=LO:HI[:log][:int]`` or ``NAME=a,b,c`` -> :class:`OptFactor` (:class:`ValueError` on bad text)."""
     name, sep, rest = (text or "").partition("=")
     name, rest = name.strip(), rest.strip()
@@ -191,7 +196,7 @@ def parse_factor(text):
         api = m.resolve_name(name)
     except m.BridgeError as exc:
         raise ValueError(str(exc)) from None
-    option = "--factor %s" % text
+    option = "%s %s" % (option_name, text)
     if ":" in rest:
         parts = [p.strip() for p in rest.split(":")]
         flags = parts[2:]
@@ -249,43 +254,46 @@ def default_factors(params):
 # ----------------------------------------------------------------------------- options -> spec
 
 def parse_options(maximize=(), minimize=(), constraints=(), factors=(), thresholds=(), params=None,
-                  budget_cases=None, budget_rover_steps=None, algorithm=None, use_thresholds=True):
+                  budget_cases=None, budget_rover_steps=None, algorithm=None, use_thresholds=True, names=None):
     """Check every option at once: ``(objectives, constraints, factors)`` or :class:`OptionErrors`.
 
     ``thresholds``: the model's ``SwarmSim.Thresholds`` (become constraints unless ``use_thresholds`` is
-    false); an explicit ``--constraint`` on the same path and side replaces a threshold's."""
+    false); an explicit ``--constraint`` on the same path and side replaces a threshold's. ``names``: how
+    messages call the options (the button: its setup group's properties)."""
+    n = dict(OPTION_NAMES, **(names or {}))
     errors, objs, cons, facs = [], [], [], []
     for sense, items in (("maximize", maximize), ("minimize", minimize)):
         for text in items or ():
             try:
                 path, label = resolve_response(text)
             except ValueError as exc:
-                errors.append(("--%s %s" % (sense, text), str(exc)))
+                errors.append(("%s %s" % (n[sense], text), str(exc)))
                 continue
-            objs.append(Objective(sense, path, label, "--%s %s" % (sense, text)))
+            objs.append(Objective(sense, path, label, "%s %s" % (n[sense], text)))
+    both = "%s/%s" % (n["maximize"], n["minimize"])
     if not objs and not errors:
-        errors.append(("--maximize/--minimize", "give 1 to 3 objectives, e.g. --maximize distance_km_avg"))
+        errors.append((both, "give 1 to 3 objectives, e.g. %s distance_km_avg" % n["maximize"]))
     elif len(objs) > 3:
-        errors.append(("--maximize/--minimize", "at most 3 objectives, got %d" % len(objs)))
+        errors.append((both, "at most 3 objectives, got %d" % len(objs)))
     if len({o.path for o in objs}) != len(objs):
-        errors.append(("--maximize/--minimize", "an objective is named twice"))
+        errors.append((both, "an objective is named twice"))
     for text in constraints or ():
         try:
-            cons.append(parse_constraint(text))
+            cons.append(parse_constraint(text, n["constraint"]))
         except ValueError as exc:
-            errors.append(("--constraint %s" % text, str(exc)))
+            errors.append(("%s %s" % (n["constraint"], text), str(exc)))
     if use_thresholds:
         given = {(c.path, c.op) for c in cons}
         cons = [c for c in thresholds_to_constraints(thresholds) if (c.path, c.op) not in given] + cons
     for text in factors or ():
         try:
-            facs.append(parse_factor(text))
+            facs.append(parse_factor(text, n["factor"]))
         except ValueError as exc:
-            errors.append(("--factor %s" % text, str(exc)))
+            errors.append(("%s %s" % (n["factor"], text), str(exc)))
     if not factors:
         facs = default_factors(params or {})
     if len({f.api for f in facs}) != len(facs):
-        errors.append(("--factor", "a parameter is named twice"))
+        errors.append((n["factor"], "a parameter is named twice"))
     for opt, v, lo in (("--budget-cases", budget_cases, 2), ("--budget-rover-steps", budget_rover_steps, 1)):
         if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < lo):
             errors.append((opt, "must be an integer >= %d, got %r" % (lo, v)))

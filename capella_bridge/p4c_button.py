@@ -421,7 +421,7 @@ def optimize(api, out=print, timeout_s=None):
         objs, cons, facs = o.parse_options(maximize, minimize, setup.get("constraints", []), setup.get("factors", []),
                                            thresholds, params, setup.get("budget_cases"),
                                            setup.get("budget_rover_steps"), setup.get("algorithm"),
-                                           setup.get("use_thresholds", True))
+                                           setup.get("use_thresholds", True), names=o.SETUP_NAMES)
         spec = o.build_spec(params, objs, cons, facs, setup.get("budget_cases"), setup.get("budget_rover_steps"),
                             setup.get("seed"), setup.get("algorithm"), None, setup.get("reevaluate_rovers"),
                             name="Capella button: %s" % _label(elem))
