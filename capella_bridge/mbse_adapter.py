@@ -813,7 +813,7 @@ def optimize_component(model_path, component=None, maximize=(), minimize=(), con
     if not isinstance(opt, dict):
         raise OptimizationFailed("the study result has no 'optimization' block (is it an optimisation study?)")
     csv_name = _front_csv_path(model_path, rover)
-    values = o.recommended_values(opt, facs) if opt.get("recommended") else {}
+    values = o.recommended_values(opt, facs) if o.is_feasible(opt) else {}
     applied = []
     if apply_design and values:
         applied = _apply_design(rover, mel, o.design_changes(values, facs))
@@ -831,7 +831,7 @@ def optimize_component(model_path, component=None, maximize=(), minimize=(), con
         len(pvs), o.OPT_GROUP, _label(rover), (" and " + "; ".join(applied)) if applied else "",
         len(opt.get("front") or []), csv_path))
     if apply_design and not values:
-        log("no feasible design: SwarmSim.Design was not changed")
+        log("no feasible design: SwarmSim.Design was not changed (the least infeasible one is in %s)" % o.OPT_GROUP)
     return pvs, csv_path, applied
 
 

@@ -377,6 +377,16 @@ def _fkey(f):
     return f.prop or f.api
 
 
+def is_feasible(opt):
+    """Whether the recommended design meets every constraint (the optimiser recommends the least
+    infeasible one when none does)."""
+    rec = opt.get("recommended") or None
+    if rec is None:
+        return False
+    f = rec.get("feasible")
+    return True if f is None else bool(f)
+
+
 def recommended_values(opt, factors):
     """``{api: value}`` of the recommended design (``{}`` when there is none)."""
     rec = opt.get("recommended") or {}
@@ -409,11 +419,16 @@ def optimization_pvs(opt, objectives, constraints, factors, provenance, front_cs
     ``code_version``, ``code_commit``; ``front_csv_path`` as recorded in the model."""
     rec = opt.get("recommended") or None
     pvs = []
-    status = "RECOMMENDED" if rec else "NO_FEASIBLE_DESIGN"
+    feasible = is_feasible(opt)
+    status = "RECOMMENDED" if feasible else "NO_FEASIBLE_DESIGN" if rec else "NO_RESULT"
     pvs.append(m.PV("status", "String", status))
-    why = (rec or {}).get("why") or ("no evaluated design met every constraint" if not rec else "")
+    why = (rec or {}).get("why") or ("no evaluation succeeded" if not rec else "")
+    if rec and not feasible:
+        why = "%s: no evaluated design meets every constraint; this one violates them least" % (why or "least infeasible")
     if why:
         pvs.append(m.PV("why", "String", str(why)))
+    if rec is not None:
+        pvs.append(m.PV("feasible", "Boolean", bool(feasible)))
     if rec:
         vals = recommended_values(opt, factors)
         for f in factors:
@@ -439,19 +454,27 @@ def optimization_pvs(opt, objectives, constraints, factors, provenance, front_cs
     pvs.append(m.PV("constraints", "String", "; ".join("%s %s %g" % (c.label, c.op, c.value) for c in constraints)
                     or "none"))
     pvs.append(m.PV("factors", "String", "; ".join(_factor_text(f) for f in factors)))
-    for name, v in (("algorithm", opt.get("algorithm")), ("seed", opt.get("seed")),
-                    ("n_evaluations", len(opt.get("evaluations") or [])),
-                    ("n_feasible", len(opt.get("feasible") or [])), ("front_size", len(opt.get("front") or []))):
+    budget = opt.get("budget") if isinstance(opt.get("budget"), dict) else {}
+    evals = opt.get("evaluations") or []
+    n_re = budget.get("reevaluations")
+    if not isinstance(n_re, int):
+        n_re = sum(1 for e in evals if isinstance(e, dict) and e.get("reevaluation_of") is not None)
+    n_search = budget.get("used_cases")
+    if not isinstance(n_search, int):
+        n_search = len(evals) - n_re
+    for name, v in (("algorithm", opt.get("algorithm")), ("seed", opt.get("seed")), ("n_evaluations", n_search),
+                    ("n_reevaluations", n_re), ("reevaluate_rovers", budget.get("reevaluate_rovers")),
+                    ("n_feasible", len(opt.get("feasible") or [])), ("front_size", len(opt.get("front") or [])),
+                    ("budget_cases", budget.get("cases"))):
         pv = _number_pv(name, v)
         if pv is not None:
             if name == "seed" and pv.kind != "Integer":
                 pv = m.PV(name, "String", str(v))
             pvs.append(pv)
-    budget = opt.get("budget")
-    if isinstance(budget, dict) and budget:
-        pvs.append(m.PV("budget", "String", ", ".join("%s %s" % (k, v) for k, v in sorted(budget.items()))))
+    if budget.get("rover_steps"):
+        pvs.append(m.PV("budget_rover_steps", "String", "%d" % budget["rover_steps"]))
     pvs.append(m.PV("front_csv", "String", front_csv_path))
-    pvs.append(m.PV("design_applied", "Boolean", bool(applied and rec)))
+    pvs.append(m.PV("design_applied", "Boolean", bool(applied and feasible)))
     for key in ("study_id", "mode", "code_version", "code_commit", "service_url"):
         if provenance.get(key):
             pvs.append(m.PV(key, "String", str(provenance[key])))
@@ -471,7 +494,8 @@ def _factor_text(f):
 
 
 _DOCS = {
-    "status": "[-] RECOMMENDED (a feasible design was found) | NO_FEASIBLE_DESIGN",
+    "status": "[-] RECOMMENDED (a feasible design was found) | NO_FEASIBLE_DESIGN (the least infeasible one is "
+              "reported, never applied) | NO_RESULT",
     "why": "[-] why the optimiser recommends this design (best feasible, or the knee of the front)",
     "recommended_index": "[-] evaluation index of the recommended design in the study",
     "objectives": "[-] the objectives: maximize / minimize a result",
@@ -479,10 +503,14 @@ _DOCS = {
     "factors": "[-] the varied parameters and their ranges or levels",
     "algorithm": "[-] the optimiser's sampler",
     "seed": "[-] study seed (common random numbers: every candidate runs with the same seeds)",
-    "n_evaluations": "[-] candidate designs evaluated",
+    "n_evaluations": "[-] candidate designs evaluated by the search",
+    "n_reevaluations": "[-] front candidates re-evaluated with more rovers before they were reported",
+    "reevaluate_rovers": "[-] rovers of each re-evaluation",
+    "budget_cases": "[-] the search budget in evaluations",
+    "budget_rover_steps": "[-] the search budget in rover-steps (large count, as text)",
+    "feasible": "[-] true when the recommended design meets every constraint (else it is the least infeasible)",
     "n_feasible": "[-] evaluated designs that meet every constraint",
     "front_size": "[-] designs on the Pareto front (re-evaluated with more rovers)",
-    "budget": "[-] the evaluation budget (cases, rover steps)",
     "front_csv": "[-] the Pareto front as CSV, relative to the model's folder",
     "design_applied": "[-] true when the recommended values were also written into SwarmSim.Design (--apply-design)",
     "study_id": "[-] service study id (mode service) or the local study's digest (mode local)",

@@ -489,7 +489,7 @@ def optimize(api, out=print, timeout_s=None):
     import re
 
     csv_name = "%s.%s.optimization.csv" % (stem, re.sub(r"[^A-Za-z0-9]+", "_", _label(elem)).strip("_") or elem.get_id())
-    values = o.recommended_values(opt, facs) if opt.get("recommended") else {}
+    values = o.recommended_values(opt, facs) if o.is_feasible(opt) else {}
     changes = o.design_changes(values, facs) if setup.get("apply_design") and values else []
     pvs = o.optimization_pvs(opt, objs, cons, facs, prov, csv_name, applied=bool(changes))
     stale = []

@@ -145,8 +145,7 @@ def test_capellambse_model_two_objectives_front_and_constraint(tmp_path):
     for row in rows:  # every front point inside the factor ranges, with an interval around each response
         assert 1.5 <= float(row["radius_m"]) <= 3.5 and float(row["rolling_friction"]) in (0.02, 0.05, 0.1)
         assert float(row["distance_km_avg_low"]) <= float(row["distance_km_avg"]) <= float(row["distance_km_avg_high"])
-        assert float(row["fraction_moved"]) >= 0.5 or row["fraction_moved_high"] and \
-            float(row["fraction_moved_high"]) >= 0.5  # feasible within its noise
+        assert float(row["fraction_moved"]) >= 0.5 and float(row["max_speed_ms_max"]) <= 1000  # front = feasible
     assert sum(row["recommended"] == "True" for row in rows) == 1
 
 
