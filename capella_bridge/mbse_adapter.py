@@ -678,11 +678,15 @@ def run_optimization_local(spec, log=print):
     return run_optimization(parsed, LocalSimulationModel(metrics=parsed.needs_metrics))
 
 
-def _local_digest(spec):
+def local_provenance(spec):
+    """Provenance of a ``--local`` study: ``local-<digest of the spec>``, sim_core's version, the commit."""
     import hashlib
     import json
 
-    return "local-" + hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    import sim_core
+
+    return {"mode": "local", "code_version": sim_core.__version__, "code_commit": _code_commit(),
+            "study_id": "local-" + hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:16]}
 
 
 def _front_csv_path(model_path, elem):
@@ -772,10 +776,7 @@ def optimize_component(model_path, component=None, maximize=(), minimize=(), con
                                 % "\n".join(_study_errors(exc.errors, objs, cons, facs, inp["origin"]))) from None
         finally:
             progress.end()
-        import sim_core
-
-        prov = {"mode": "local", "study_id": _local_digest(spec), "code_version": sim_core.__version__,
-                "code_commit": _code_commit()}
+        prov = local_provenance(spec)
     else:
         if study_id is None:
             progress.phase("submitting the study to %s" % client.base_url)

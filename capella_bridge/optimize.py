@@ -108,8 +108,10 @@ _NUMERIC = {r.prop: r for r in m.RESULTS if r.kind in ("Float", "Integer") and a
 def _catalog_check(path):
     """``None`` if the sim_core metric catalogue knows ``path`` as a number, else why not; ``True`` when
     the catalogue is not importable (Capella's Python: the service checks the path)."""
-    try:
-        from sim_core.metrics.catalog import metric_info
+    import importlib
+
+    try:  # not a static import: Capella's Python (the button) has only the standard library
+        metric_info = importlib.import_module("sim_core.metrics.catalog").metric_info
     except ImportError:
         return True
     try:

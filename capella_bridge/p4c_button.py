@@ -447,16 +447,9 @@ def optimize(api, out=print, timeout_s=None):
             return None
         finally:
             progress.end()
-        import hashlib
-        import json
+        from .mbse_adapter import local_provenance
 
-        prov = {"mode": "local", "study_id": "local-" + hashlib.sha256(json.dumps(spec, sort_keys=True, default=str)
-                                                                      .encode()).hexdigest()[:16]}
-        import sim_core
-
-        from .mbse_adapter import _code_commit
-
-        prov.update(code_version=sim_core.__version__, code_commit=_code_commit())
+        prov = local_provenance(spec)
     else:
         c = service.ServiceClient(timeout_s=timeout_s or float(os.environ.get("TUMBLEWEED_TIMEOUT_S", "1800")))
         progress.phase("submitting the study to %s" % c.base_url)

@@ -9,9 +9,10 @@ in for Capella) with ``TUMBLEWEED_OPTIMIZE_LOCAL=1``.
 
 from __future__ import annotations
 
+import ast
 import csv
-import os
 import subprocess
+import sys
 
 import capellambse
 import pytest
@@ -273,3 +274,20 @@ def test_button_bad_setup_writes_nothing(tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     assert events == [] and "SwarmSim.OptimizationSetup constraints distance_km_avg > 5: expected" in out and "nothing was written" in out
     assert digest(aird) == before
+
+
+@pytest.mark.parametrize("path", ["capella_bridge/optimize.py", "capella_bridge/p4c_button.py",
+                                  "capella_bridge/p4c/optimize_swarm_sim.py", "capella_bridge/client.py"])
+def test_button_side_of_optimize_imports_only_the_standard_library(path):
+    """Capella's Python has no numpy / sim_core: the button's modules import only the standard library."""
+    for node in ast.walk(ast.parse((ROOT / path).read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            mods = [x.name for x in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level:
+            mods = [node.module]
+        else:
+            continue
+        for mod in mods:
+            top = mod.split(".")[0]
+            assert top in sys.stdlib_module_names or top in ("__future__", "capella_bridge", "simplified_api"), \
+                f"{path} imports {mod}"
