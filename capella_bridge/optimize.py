@@ -386,7 +386,19 @@ def is_feasible(opt):
     if rec is None:
         return False
     f = rec.get("feasible")
-    return True if f is None else bool(f)
+    if isinstance(f, bool):
+        return f
+    if str(rec.get("why") or "").startswith("least infeasible"):
+        return False
+    feas = opt.get("feasible")
+    if isinstance(feas, list) and rec.get("index") is not None:  # the service's result: indices (or records)
+        return rec["index"] in [x.get("index") if isinstance(x, dict) else x for x in feas]
+    for c in opt.get("constraints") or []:  # last resort: the recommended means against the constraints
+        if isinstance(c, dict) and c.get("path") in (rec.get("responses") or {}):
+            v = rec["responses"][c["path"]]
+            if v is None or (v > c["value"] if c.get("op") == "<=" else v < c["value"]):
+                return False
+    return True
 
 
 def recommended_values(opt, factors):

@@ -111,6 +111,20 @@ def test_example_recommendation_written_design_unchanged_then_applied(tmp_path, 
     assert "applied: SwarmSim.Design.radius_m = %s on 'Tumbleweed Rover'" % r in capsys.readouterr().out
 
 
+def test_no_feasible_design_is_reported_and_never_applied(tmp_path, capsys):
+    aird = _example(tmp_path)
+    assert tumbleweed(["capella", "optimize", str(aird), "--component", ROVER, "--maximize", "distance_km_avg",
+                       "--constraint", "distance_km_avg >= 100000", "--apply-design", *TINY]) == 0
+    g = _groups(aird)
+    opt, design = g[o.OPT_GROUP], g[m.DESIGN_GROUP]
+    # the optimiser still names its least infeasible design; the model says it is not feasible
+    assert opt["status"].value == "NO_FEASIBLE_DESIGN" and opt["feasible"].value is False
+    assert "least infeasible" in opt["why"].value and opt["n_feasible"].value == 0
+    assert opt["design_applied"].value is False
+    assert design["radius_m"].value == 2.5 and design["mass_kg"].value == 20.0  # --apply-design did nothing
+    assert "no feasible design: SwarmSim.Design was not changed" in capsys.readouterr().err
+
+
 # ----------------------------------------------------------------------------- a capellambse test model
 
 def test_capellambse_model_two_objectives_front_and_constraint(tmp_path):
