@@ -44,8 +44,12 @@ def register(subparsers) -> None:
 def _redis_answers(url: str) -> bool:
     import redis
 
+    from .core.config import get_settings
+
+    # rediss://: the same certificate policy and CA as the service's own clients
+    tls = get_settings().model_copy(update={"redis_url": url}).redis_kwargs()
     try:
-        return bool(redis.Redis.from_url(url, socket_connect_timeout=0.5, socket_timeout=0.5).ping())
+        return bool(redis.Redis.from_url(url, socket_connect_timeout=0.5, socket_timeout=0.5, **tls).ping())
     except Exception:  # noqa: BLE001
         return False
 

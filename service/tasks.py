@@ -230,6 +230,8 @@ def _leased_chunk(self, st, settings, rec, run_id, index, token) -> str:
 
         observe.record_chunk(st, str(self.request.hostname).rpartition("@")[2] or observe.HOST,
                              time.monotonic() - t_start)
+        log.info("chunk %s/%d done: rovers %d..%d, %d rover-steps in %.2f s", run_id, index, start, stop - 1,
+                 res.rover_steps, time.monotonic() - t_start)
     except _Canceled:
         st.transition(run_id, "canceled")
         return "canceled"
