@@ -784,9 +784,9 @@ def optimize_component(model_path, component=None, maximize=(), minimize=(), con
                 sub = client.submit_study(spec)
             except ProblemError as exc:
                 if exc.status == 422:
-                    raise InputRejected("the service refused the optimisation study (HTTP 422):\n%s"
-                                        % "\n".join(_study_errors(exc.errors, objs, cons, facs, inp["origin"]))
-                                        or str(exc)) from None
+                    raise InputRejected(("the service refused the optimisation study (HTTP 422):\n%s" % "\n".join(
+                        _study_errors(exc.errors, objs, cons, facs, inp["origin"]))) if exc.errors else str(exc)) \
+                        from None
                 raise
             study_id = sub["id"]
             progress.note("study %s: %s" % (study_id, o.dashboard_url(client.base_url, study_id)))

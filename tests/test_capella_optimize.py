@@ -305,3 +305,4 @@ def test_button_side_of_optimize_imports_only_the_standard_library(path):
             top = mod.split(".")[0]
             assert top in sys.stdlib_module_names or top in ("__future__", "capella_bridge", "simplified_api"), \
                 f"{path} imports {mod}"
+
