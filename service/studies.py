@@ -43,7 +43,8 @@ from .core.config import get_settings
 from .store import json_safe
 from .worker import celery_app
 
-__all__ = ["status_text", "ensure_plots", "StudyStore", "advance", "study_advance", "STUDY_TERMINAL", "TICK_S", "build_outcomes"]
+__all__ = ["status_text", "ensure_plots", "StudyStore", "advance", "study_advance", "STUDY_TERMINAL", "TICK_S", "build_outcomes",
+           "is_optimize", "advance_optimize", "OPT_ARTIFACTS"]
 
 log = logging.getLogger(__name__)
 
@@ -132,7 +133,7 @@ class StudyStore:
                 pipe.execute()
             except Exception:  # noqa: BLE001 - WatchError: someone else ended it
                 return False
-        for sub in ("", "cases", "case_status", "counts", "cached", "inflight", "fullruns"):
+        for sub in ("", "cases", "case_status", "counts", "cached", "inflight", "fullruns", "paramhash"):
             self.r.expire(self.key(study_id, sub) if sub else self.key(study_id), self.ttl)
         return True
 
@@ -239,8 +240,19 @@ return 1
 _DESIGNS: "OrderedDict[str, tuple[StudySpec, DesignMatrix]]" = OrderedDict()
 
 
-def spec_and_design(study_id: str, spec_dict: dict) -> tuple[StudySpec, DesignMatrix]:
-    """Designs are deterministic in the spec (seeded), so they are rebuilt, not stored; cached per process."""
+def spec_and_design(study_id: str, spec_dict: dict, ss: "StudyStore | None" = None) -> tuple[StudySpec, DesignMatrix]:
+    """Designs are deterministic in the spec (seeded), so they are rebuilt, not stored; cached per process.
+
+    An optimisation has no design up front: its "design" is the evaluations recorded so far (the
+    optimiser's candidates, in index order), read from ``ss`` (empty without it)."""
+    if is_optimize(spec_dict):
+        spec = _DESIGNS.get(study_id, (None,))[0]
+        if spec is None:
+            spec = parse_spec(spec_dict)
+            _DESIGNS[study_id] = (spec, DesignMatrix(cases=[], unit=None, seeds=[], problem={}))
+            while len(_DESIGNS) > 8:
+                _DESIGNS.popitem(last=False)
+        return spec, optimize_design(ss.cases(study_id) if ss is not None else {})
     hit = _DESIGNS.get(study_id)
     if hit is None:
         spec = parse_spec(spec_dict)
@@ -339,6 +351,10 @@ def advance(ss: StudyStore, ctx_factory, study_id: str) -> str:
         return "locked"
     try:
         ss.update(study_id, last_tick_at=repr(time.time()))
+        if is_optimize(rec["spec"]):
+            if rec["status"] == "queued" and not ss.start(study_id):
+                return "done"
+            return advance_optimize(ss, study_id, rec)
         spec, design = spec_and_design(study_id, rec["spec"])
         ctx = ctx_factory(rec["owner"])
         if rec["status"] == "queued" and not ss.start(study_id):
@@ -422,10 +438,12 @@ def ensure_plots(ss: StudyStore, study_id: str, store) -> None:
     from .artifacts import study_key
 
     have = store.list(study_key(study_id))
-    if all(name in have for name in PLOT_FILES) or "result.json" not in have:
+    if "result.json" not in have:
+        return
+    if all(name in have for name in PLOT_FILES) or all(name in have for name in OPT_PLOT_FILES):
         return
     result = json.loads(store.get(study_key(study_id, "result.json")).decode("utf-8"))
-    _put_outputs(store, study_id, lambda d: write_plots(result, d))
+    _put_outputs(store, study_id, lambda d: write_plots(result, d))  # optimisations: pareto, convergence, scatter
 
 
 def cancel(ss: StudyStore, run_store, study_id: str) -> bool:
@@ -538,6 +556,8 @@ def study_cases(self, study_id: str, start: int, stop: int) -> str:
     rec = ss.get(study_id)
     if rec is None or rec["status"] in STUDY_TERMINAL:
         return "nothing to do"
+    if is_optimize(rec["spec"]):
+        return optimize_cases(ss, study_id, rec, start, stop, self.request.hostname)
     spec, design = spec_and_design(study_id, rec["spec"])
     done = ss.recorded(study_id)
     for i in range(start, stop):
@@ -584,7 +604,396 @@ def study_advance(self, study_id: str, token: str) -> str:
         return "stale tick"  # the API's watchdog started a new chain
     state = advance(ss, _worker_ctx_factory(), study_id)
     if state in ("more", "locked"):
-        batched = json.loads(ss.r.hget(ss.key(study_id), "spec") or "{}").get("execution") == "batched"
+        sd = json.loads(ss.r.hget(ss.key(study_id), "spec") or "{}")
+        batched = sd.get("execution") == "batched" or is_optimize(sd)
         study_advance.apply_async((study_id, token), countdown=4 * TICK_S if batched else TICK_S,
                                   queue=settings.queue)
     return state
+
+
+# ------------------------------------------------------------------------------------ optimisation
+#
+# ``design: {type: optimize}``: no design up front. The optimiser (sim_core.studies.optimize, ask/tell)
+# proposes candidates; each is a batched case (``tumbleweed.study_cases`` with one index) recorded in
+# ``P:study:{id}:cases`` *before* its task is sent (status ``submitted``, with its factors, full
+# parameters, rover count and ``reevaluation_of``), and updated in place when it ends. Those records
+# are the optimiser's whole state: whoever advances the study (the driver tick, or the worker that
+# has just finished a case) holds the study lock, rebuilds the optimiser with
+# ``Optimizer.replay(spec, history)`` and asks for as many candidates as there are free slots, so two
+# workers never ask twice for the same index and an API or worker restart loses nothing.
+# ``P:study:{id}:paramhash`` maps a candidate's canonical parameters to the first case that ran them:
+# an identical candidate is answered from that case (``deduplicated``, counted as cached).
+
+OPT_PLOT_FILES = ("pareto.png", "convergence.png", "scatter.png")  # sim_core.studies.plots.OPTIMIZE_PLOT_FILES
+OPT_ARTIFACTS = ("table.csv", "result.json") + OPT_PLOT_FILES
+
+
+def is_optimize(spec_dict: Any) -> bool:
+    d = spec_dict.get("design") if isinstance(spec_dict, dict) else None
+    return isinstance(d, dict) and d.get("type") == "optimize"
+
+
+def _jsonable(v):
+    return v.item() if hasattr(v, "item") else list(v) if isinstance(v, tuple) else v
+
+
+def optimize_design(cases: dict[int, dict]) -> DesignMatrix:
+    """The evaluations recorded so far as a design matrix (factors and seed of each index)."""
+    n = max(cases) + 1 if cases else 0
+    rows = [dict((cases.get(i) or {}).get("factors") or {}) for i in range(n)]
+    seeds = [((cases.get(i) or {}).get("params") or {}).get("seed") for i in range(n)]
+    return DesignMatrix(cases=rows, unit=None, seeds=seeds, problem={})
+
+
+def opt_settings(spec_dict: dict) -> dict:
+    """The optimize design block of a stored spec (budget, batch, ...)."""
+    return dict((spec_dict or {}).get("design") or {})
+
+
+def planned_cases(spec_dict: dict, per_case_steps: float | None = None) -> int:
+    """Evaluations the budget allows (progress denominator): ``budget.cases``, else the rover-step
+    budget over the per-case estimate."""
+    import math
+
+    b = opt_settings(spec_dict).get("budget") or {}
+    if b.get("cases"):
+        return int(b["cases"])
+    if b.get("rover_steps") and per_case_steps:
+        return max(1, int(math.ceil(float(b["rover_steps"]) / per_case_steps)))
+    return 1
+
+
+def optimize_case_cost(spec: StudySpec, n_rovers: int | None = None) -> float:
+    """Worst expected rover-steps of one candidate: every corner of the factors that change the cost
+    (``mission.*`` / ``numerics.*``: range ends, extreme levels), at ``mission.precision``'s worst
+    case; ``n_rovers``: at that swarm size (a re-evaluation)."""
+    import itertools
+
+    from sim_core.cost import estimate_cost
+    from sim_core.params import ParameterError, from_dict
+    from sim_core.precision import worst_case
+    from sim_core.studies.design import case_parameters as _cp
+
+    costly = [f for f in spec.factors if f.name.split(".")[0] in ("mission", "numerics")
+              and not (n_rovers and f.name == "mission.n_rovers")]
+    ends = []
+    for f in costly[:10]:  # 2^10 corners at most
+        b = f.bounds()
+        ends.append([f._cast(b[0]), f._cast(b[1])] if b else list(f.levels or [])[:1])
+    worst = 0.0
+    for combo in itertools.product(*ends) if ends else [()]:
+        d = _cp(spec, dict(zip([f.name for f in costly], combo)), None)
+        if n_rovers:
+            d.setdefault("mission", {})["n_rovers"] = int(n_rovers)
+        try:
+            p = from_dict({k: d[k] for k in ("mission", "numerics") if k in d})
+            worst = max(worst, float(estimate_cost(worst_case(p), threads=1).rover_steps))
+        except (ParameterError, ValueError, TypeError, KeyError):
+            continue
+    return worst
+
+
+def _reeval_rovers(spec: StudySpec) -> int | None:
+    d = spec.design
+    if getattr(d, "reevaluate_max", 0) == 0:
+        return None
+    if getattr(d, "reevaluate_rovers", None):
+        return int(d.reevaluate_rovers)
+    base = int(((spec.base or {}).get("mission") or {}).get("n_rovers") or 0)
+    return 4 * base if base else None
+
+
+def optimize_cost(spec: StudySpec) -> tuple[float, str, str]:
+    """(estimated rover-steps, what was counted, the field to blame) of an optimisation: the search
+    budget (``budget.cases`` x the costliest candidate, or ``budget.rover_steps`` plus one candidate,
+    whichever is smaller) plus ``reevaluate_max`` re-evaluations at ``reevaluate_rovers``."""
+    d = spec.design
+    per_case = optimize_case_cost(spec)
+    checks = []
+    if getattr(d, "budget_rover_steps", None):
+        checks.append((float(d.budget_rover_steps) + per_case, "design.budget.rover_steps",
+                       f"the rover-step budget {d.budget_rover_steps:.3g} plus one candidate"))
+    if getattr(d, "budget_cases", None):
+        checks.append((d.budget_cases * per_case, "design.budget.cases",
+                       f"{d.budget_cases} evaluations x {per_case:.3g} rover-steps (the costliest corner of the factors)"))
+    search, field, what = min(checks) if checks else (0.0, "design.budget", "no budget")
+    rr = _reeval_rovers(spec)
+    reeval = 0.0
+    if rr:
+        n_re = int(getattr(d, "reevaluate_max", 0) or 0)
+        reeval = n_re * optimize_case_cost(spec, n_rovers=rr)
+        what += f" + {n_re} front re-evaluations at {rr} rovers"
+        if reeval > search:
+            field = "design.reevaluate_rovers"
+    return search + reeval, f"estimated integration steps of the optimisation ({what})", field
+
+
+def planned_evaluations(spec: StudySpec, per_case_steps: float | None = None) -> int:
+    """Evaluations the budget allows, re-evaluations included (progress denominator)."""
+    try:
+        from sim_core.studies.optimize import max_evaluations
+
+        return int(max_evaluations(spec))
+    except Exception:  # noqa: BLE001
+        return planned_cases(spec.to_dict(), per_case_steps)
+
+
+def _canonical(params: dict) -> str:
+    import hashlib
+
+    return hashlib.sha256(json.dumps(json_safe(params), sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def _history(cases: dict[int, dict]) -> list[dict]:
+    """The stored evaluation records in the contract's layout for ``Optimizer.replay`` (ended ones)."""
+    out = []
+    for i in sorted(cases):
+        c = cases[i]
+        if c.get("status") not in ("succeeded", "failed"):
+            continue
+        out.append({"index": i, "factors": c.get("factors") or {}, "n_rovers": c.get("n_rovers"),
+                    "reevaluation_of": c.get("reevaluation_of"),
+                    "responses": {k: (float("nan") if v is None else v) for k, v in (c.get("responses") or {}).items()},
+                    "stderr": {k: v for k, v in (c.get("stderr") or {}).items() if v is not None},
+                    "failed": c.get("status") != "succeeded", "rover_steps": c.get("rover_steps")})
+    return out
+
+
+def _pending(cases: dict[int, dict]) -> list[dict]:
+    return [{"index": i, "factors": cases[i].get("factors") or {}, "n_rovers": cases[i].get("n_rovers"),
+             "reevaluation_of": cases[i].get("reevaluation_of"), "responses": None, "stderr": None, "failed": False,
+             "pending": True}
+            for i in sorted(cases) if cases[i].get("status") == "submitted"]
+
+
+def replay_optimizer(spec: StudySpec, cases: dict[int, dict]):
+    """The optimiser rebuilt from the stored records: every ended evaluation told, and the candidates
+    still in flight known as asked (so the next ask continues after the highest index)."""
+    from sim_core.studies.optimize import Optimizer
+
+    return Optimizer.replay(spec, sorted(_history(cases) + _pending(cases), key=lambda h: h["index"]))
+
+
+_CAPACITY: dict[str, tuple[float, int]] = {}
+
+
+def worker_capacity(default: int = 4) -> int:
+    """Pool processes of the workers on the queue (``inspect().stats()``, cached 30 s per process)."""
+    hit = _CAPACITY.get("n")
+    if hit and time.time() - hit[0] < 30:
+        return hit[1]
+    n = 0
+    try:
+        stats = celery_app.control.inspect(timeout=1.0).stats() or {}
+        n = sum(int((s.get("pool") or {}).get("max-concurrency") or 0) for s in stats.values())
+    except Exception:  # noqa: BLE001 - broker trouble: the default
+        n = 0
+    n = n or default
+    _CAPACITY["n"] = (time.time(), n)
+    return n
+
+
+def _in_flight_cap(spec_dict: dict) -> int:
+    b = opt_settings(spec_dict).get("batch")
+    return int(b) if b else worker_capacity()
+
+
+def _send_case(study_id: str, index: int) -> None:
+    celery_app.send_task("tumbleweed.study_cases", args=[study_id, index, index + 1], queue=get_settings().queue)
+
+
+def _copy_result(case: dict, src: dict, src_index: int) -> dict:
+    for k in ("status", "responses", "stderr", "error", "precision", "rover_steps"):
+        if k in src:
+            case[k] = src[k]
+    case.update(deduplicated=True, duplicate_of=src_index, n_rovers=src.get("n_rovers", case.get("n_rovers")))
+    return case
+
+
+def advance_optimize(ss: StudyStore, study_id: str, rec: dict) -> str:
+    """One step of an optimisation (the caller holds the study lock): fill duplicates, re-send lost
+    cases, ask for the free slots, send them; finish when the optimiser is done and nothing is in flight."""
+    if ss.status(study_id) in STUDY_TERMINAL:
+        return "done"
+    settings = get_settings()
+    spec = spec_and_design(study_id, rec["spec"])[0]
+    cases = ss.cases(study_id)
+    now = time.time()
+    for i, c in sorted(cases.items()):  # duplicates of a case that has ended meanwhile; lost tasks
+        if c.get("status") != "submitted":
+            continue
+        j = c.get("duplicate_of")
+        if j is not None:
+            src = cases.get(j) or {}
+            if src.get("status") in ("succeeded", "failed"):
+                cases[i] = _copy_result(dict(c), src, j)
+                cases[i]["ended_at"] = time.time()
+                ss.set_case(study_id, i, cases[i])
+                ss.drop_inflight(study_id, i)
+        elif now - float(c.get("sent_at") or now) > settings.hard_time_limit_s + 30:
+            c["sent_at"] = now  # its message was lost with a worker host: send it again (idempotent)
+            ss.set_case(study_id, i, c)
+            _send_case(study_id, i)
+    opt = replay_optimizer(spec, cases)
+    inflight = {i for i, c in cases.items() if c.get("status") == "submitted"}
+    cap = _in_flight_cap(rec["spec"])
+    while len(inflight) < cap and not opt.done():
+        if ss.status(study_id) in STUDY_TERMINAL:
+            return "done"  # canceled during this step
+        cands = opt.ask(cap - len(inflight))
+        if not cands:
+            break
+        for cand in cands:
+            i = int(cand.index)
+            if i in cases:  # never ask twice for an index (a replay that lost track would show here)
+                log.error("study %s: optimiser proposed index %d again; stopping asks", study_id, i)
+                return "more" if inflight else _finish_optimize(ss, study_id, spec, opt, cases)
+            params = json_safe(cand.params)
+            case: dict[str, Any] = {"status": "submitted", "run_id": None, "deduplicated": False, "responses": {},
+                                    "error": None, "factors": {k: _jsonable(v) for k, v in cand.factors.items()},
+                                    "params": params, "n_rovers": cand.n_rovers,
+                                    "reevaluation_of": cand.reevaluation_of, "sent_at": time.time()}
+            h = _canonical(params)
+            first = ss.r.hget(ss.key(study_id, "paramhash"), h)
+            if first is not None and int(first) in cases:
+                j = int(first)
+                src = cases[j]
+                if src.get("status") in ("succeeded", "failed"):
+                    case = _copy_result(case, src, j)
+                    case["ended_at"] = case["sent_at"]
+                    ss.set_case(study_id, i, case)
+                    cases[i] = case
+                    opt.tell(i, {k: (float("nan") if v is None else v) for k, v in (case.get("responses") or {}).items()},
+                             stderr={k: v for k, v in (case.get("stderr") or {}).items() if v is not None} or None,
+                             failed=case["status"] != "succeeded")
+                    continue
+                case["duplicate_of"] = j  # served when case j ends
+                ss.set_case(study_id, i, case)
+            else:
+                ss.r.hset(ss.key(study_id, "paramhash"), h, i)
+                ss.r.expire(ss.key(study_id, "paramhash"), ss.ttl)
+                ss.set_case(study_id, i, case)
+                ss.add_inflight(study_id, i)
+                _send_case(study_id, i)
+            cases[i] = case
+            inflight.add(i)
+    n = max(int(rec.get("n_cases") or 0), len(cases))
+    if n != rec.get("n_cases"):
+        ss.update(study_id, n_cases=n)
+    if inflight:
+        return "more"
+    if not opt.done():
+        log.warning("study %s: nothing in flight and no candidate asked, but the optimiser is not done: finishing",
+                    study_id)
+    return _finish_optimize(ss, study_id, spec, opt, cases)
+
+
+def optimize_table_csv(spec: StudySpec, rows: list[dict], optimization: dict | None) -> str:
+    """The case table of an optimisation: the usual columns, plus rovers, re-evaluation, feasibility
+    and membership of the reported front."""
+    import csv
+    import io
+
+    from sim_core.studies.analysis import table_columns
+
+    ev = {e["index"]: e for e in (optimization or {}).get("evaluations") or []}
+    front = {p["index"] for p in (optimization or {}).get("front") or []}
+    cols = table_columns(spec)
+    cols = cols[:-1] + ["n_rovers", "reevaluation_of", "feasible", "violation", "on_front", "error"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        err = r.get("error")
+        if isinstance(err, dict):
+            err = err.get("detail") or err.get("title") or json.dumps(err)
+        e = ev.get(r["case"]) or {}
+        w.writerow([r["case"], r["status"], r.get("run_id") or "", r.get("deduplicated", False),
+                    "" if r.get("seed") is None else r["seed"]]
+                   + [json.dumps(v) if isinstance(v, (list, tuple)) else v
+                      for v in (r["factors"].get(n) for n in spec.factor_names)]
+                   + ["" if r["responses"].get(x.name) is None else repr(r["responses"][x.name]) for x in spec.responses]
+                   + ["" if r.get("n_rovers") is None else r["n_rovers"],
+                      "" if e.get("reevaluation_of") is None else e["reevaluation_of"],
+                      "" if e.get("feasible") is None else e["feasible"],
+                      "" if e.get("violation") is None else repr(e["violation"]),
+                      r["case"] in front, err or ""])
+    return buf.getvalue()
+
+
+def optimize_rows(spec: StudySpec, cases: dict[int, dict]) -> list[dict]:
+    from sim_core.studies.analysis import table_rows
+
+    design = optimize_design(cases)
+    outcomes = []
+    for i in range(len(design)):
+        c = cases.get(i)
+        outcomes.append(None if c is None else CaseOutcome(
+            status=c["status"] if c["status"] in ("succeeded", "failed") else "pending", error=c.get("error"),
+            run_id=c.get("run_id"), deduplicated=bool(c.get("deduplicated")),
+            responses={k: (float("nan") if v is None else v) for k, v in (c.get("responses") or {}).items()},
+            stderr={k: v for k, v in (c.get("stderr") or {}).items() if v is not None}, n_rovers=c.get("n_rovers")))
+    rows = table_rows(spec, design, outcomes)
+    for r in rows:
+        r["reevaluation_of"] = (cases.get(r["case"]) or {}).get("reevaluation_of")
+    return rows
+
+
+def _finish_optimize(ss: StudyStore, study_id: str, spec: StudySpec, opt, cases: dict[int, dict]) -> str:
+    try:
+        base = opt.study_result()  # analyze() over the evaluations + the optimization block
+        optimization = json_safe(base.pop("optimization"))
+        design = optimize_design(cases)
+        base["table"] = optimize_rows(spec, cases)  # with run cache flags and rovers, as recorded
+        base["n_cases"] = len(design)
+        result = {**base, "optimization": optimization}
+        rows = result["table"]
+        json_result = json_safe(result)
+
+        def write(d: Path) -> None:
+            (d / "result.json").write_text(json.dumps(json_result, indent=1, default=str))
+            (d / "table.csv").write_text(optimize_table_csv(spec, rows, optimization))
+
+        _put_outputs(get_settings().artifact_store(), study_id, write)
+        stored = {k: v for k, v in json_result.items() if k not in ("table", "columns", "spec")}
+        ss.finish(study_id, "succeeded", result=stored, n_cases=str(len(design)))
+    except Exception as exc:  # noqa: BLE001
+        log.exception("optimisation %s: result failed", study_id)
+        ss.finish(study_id, "failed", error={"type": "https://tumbleweed.example/problems/study-analysis-failed",
+                                             "title": "Optimisation result failed", "status": 500,
+                                             "detail": f"{type(exc).__name__}: {exc}"})
+    return "done"
+
+
+def optimize_cases(ss: StudyStore, study_id: str, rec: dict, start: int, stop: int, worker: str | None) -> str:
+    """Candidates ``start <= i < stop`` in this worker (each as recorded when it was asked), then the
+    next step of the optimiser if the study lock is free (else the driver tick takes it)."""
+    settings = get_settings()
+    spec = spec_and_design(study_id, rec["spec"])[0]
+    for i in range(start, stop):
+        c = ss.case(study_id, i)
+        if c is None or c.get("status") != "submitted" or c.get("duplicate_of") is not None:
+            continue  # ended already (a redelivered task) or served by its twin
+        if ss.status(study_id) in STUDY_TERMINAL:
+            return "canceled"
+        out = run_case(spec, c["params"], settings.max_rover_sols)
+        if ss.status(study_id) in STUDY_TERMINAL:
+            return "canceled"
+        c.update({k: v for k, v in out.items() if k not in ("run_id", "deduplicated")})
+        c.update(worker=worker, ended_at=time.time())
+        ss.set_case(study_id, i, c)
+        ss.drop_inflight(study_id, i)
+    ss.update(study_id, last_tick_at=repr(time.time()))
+    t0 = time.monotonic()
+    while not ss.lock(study_id):  # another step is asking: wait for it (it may not see this case)
+        if time.monotonic() - t0 > 2.0:
+            return "ok"  # the driver tick takes the next step
+        time.sleep(0.02)
+    if True:
+        try:
+            rec = ss.get(study_id)
+            if rec is not None and rec["status"] not in STUDY_TERMINAL:
+                advance_optimize(ss, study_id, rec)
+        finally:
+            ss.unlock(study_id)
+    return "ok"

@@ -79,9 +79,68 @@ def sensitivity_ranking(res: dict) -> dict[str, list[tuple[str, float, str]]]:
     return out
 
 
+def _objective_cell(point: dict, o: dict) -> str:
+    """``value [low, high]`` of one objective at a front point."""
+    resp = point.get("responses") or {}
+    key = next((k for k in (o.get("name"), o.get("path")) if k and k in resp), o.get("path"))
+    iv = (point.get("intervals") or {}).get(o.get("path")) or (point.get("intervals") or {}).get(o.get("name") or "")
+    text = _num(resp.get(key))
+    if iv and len(iv) == 2 and iv[0] is not None and iv[1] is not None:
+        text += f" [{_num(iv[0])}, {_num(iv[1])}]"
+    return text
+
+
+def print_optimization(res: dict, out=None) -> None:
+    """The Pareto front (factors, objectives with their intervals) and the recommended design."""
+    out = out or sys.stdout
+    opt = res.get("optimization")
+    if not opt:
+        return
+    objs = opt.get("objectives") or []
+    front = opt.get("front") or []
+    evals = opt.get("evaluations") or []
+    n_re = sum(1 for e in evals if e.get("reevaluation_of") is not None)
+    print(f"optimisation ({opt.get('algorithm') or 'default algorithm'}): {len(evals)} evaluations "
+          f"({n_re} re-evaluations), {len(opt.get('feasible') or [])} feasible, {len(front)} on the Pareto front",
+          file=out)
+    print("objectives: " + ", ".join(f"{o.get('sense')} {o.get('path')}" for o in objs), file=out)
+    for c in opt.get("constraints") or []:
+        print(f"constraint: {c if isinstance(c, str) else json.dumps(c)}", file=out)
+    if front:
+        factors = list(dict.fromkeys(k for p in front for k in (p.get("factors") or {})))
+        head = ["case"] + factors + [f"{o.get('sense', '')[:3]} {o.get('name') or o.get('path')} [95 % interval]"
+                                     for o in objs]
+        rec_i = (opt.get("recommended") or {}).get("index")
+        body = [[f"{p['index']}{' *' if p['index'] == rec_i else ''}"]
+                + [_num((p.get("factors") or {}).get(f)) for f in factors] + [_objective_cell(p, o) for o in objs]
+                for p in front]
+        width = [max(len(h), *(len(b[k]) for b in body)) for k, h in enumerate(head)]
+        print("Pareto front (* recommended):", file=out)
+        print("  " + "  ".join(h.rjust(w) for h, w in zip(head, width)), file=out)
+        for b in body:
+            print("  " + "  ".join(c.rjust(w) for c, w in zip(b, width)), file=out)
+    rec = opt.get("recommended")
+    if rec:
+        fac = ", ".join(f"{k}={_num(v)}" for k, v in (rec.get("factors") or {}).items())
+        objtxt = "; ".join(f"{o.get('name') or o.get('path')} {_objective_cell(rec, o)}" for o in objs)
+        print(f"recommended: case {rec.get('index')}: {fac}", file=out)
+        print(f"  {objtxt}" + (f"  ({rec['why']})" if rec.get("why") else ""), file=out)
+    else:
+        print("recommended: none (no feasible design within the budget)", file=out)
+    conv = opt.get("convergence") or []
+    if conv and conv[-1].get("hypervolume") is not None:
+        print(f"hypervolume after {conv[-1].get('evaluations')} evaluations: {_num(conv[-1]['hypervolume'])}", file=out)
+
+
 def _print_summary(res: dict, max_rows: int = 40) -> None:
     print(f"{res['n_cases']} cases: {res['n_succeeded']} succeeded, {res['n_failed']} failed")
     print_table(res, max_rows)
+    if res.get("optimization"):
+        print_optimization(res)
+        for c in res.get("failed_cases", [])[:20]:
+            err = c.get("error") or {}
+            print(f"  failed case {c['case']} {c['factors']}: {err.get('detail') if isinstance(err, dict) else err}")
+        return
     for name, s in res["summary"].items():
         print(f"  {name}: mean {_num(s['mean'])}, min {_num(s['min'])}, max {_num(s['max'])} (n={s['n']})")
     for kind, key in (("sobol", "ST"), ("morris", "mu_star")):
@@ -128,10 +187,32 @@ def _local(spec_raw: dict, out: str | None, rows: int = 40) -> int:
         sys.stderr.write(f"\rcase {i}/{n}")
         sys.stderr.flush()
 
-    res = run_study(spec, LocalSimulationModel(metrics=spec.needs_metrics), out, progress=progress)
+    model = LocalSimulationModel(metrics=spec.needs_metrics)
+    if spec.design.type == "optimize":
+        from sim_core.studies.optimize import run_optimization
+
+        res = run_optimization(spec, model, out, progress=progress)
+        sys.stderr.write("\n")
+        res = _local_optimize_summary(res)
+        _print_summary(res, rows)
+        return 0
+    res = run_study(spec, model, out, progress=progress)
     sys.stderr.write("\n")
     _print_summary(res, rows)
     return 0
+
+
+def _local_optimize_summary(res: dict) -> dict:
+    """``run_optimization``'s result with the counts the printout needs (n_cases, failed cases)."""
+    rows = res.get("table") or []
+    out = dict(res)
+    out.setdefault("n_cases", len(rows))
+    out.setdefault("n_succeeded", sum(1 for r in rows if r.get("status") == "succeeded"))
+    out.setdefault("n_failed", sum(1 for r in rows if r.get("status") == "failed"))
+    out.setdefault("failed_cases", [{"case": r.get("case"), "factors": r.get("factors"), "error": r.get("error")}
+                                    for r in rows if r.get("status") == "failed"])
+    out.setdefault("summary", {})
+    return out
 
 
 def _study(args) -> int:

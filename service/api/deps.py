@@ -159,6 +159,15 @@ def check_study_cost(spec, design, settings: Settings) -> float:
     from sim_core.precision import worst_case
     from sim_core.studies.design import case_parameters
 
+    limit = settings.max_study_rover_steps
+    if spec.design.type == "optimize":  # no design up front: the budget is what is admitted
+        from ..studies import optimize_cost
+
+        total, what, field = optimize_cost(spec)
+        if total > limit:
+            raise cost_problem(field, what, total, limit, "rover-steps",
+                               "a smaller budget, fewer rovers per case, fewer re-evaluations or a larger dt_s")
+        return total
     limit, n = settings.max_study_rover_steps, len(design.cases)
     if n == 0:
         return 0.0

@@ -220,7 +220,7 @@ def run_factors(st: RunStore, limit: int = 50) -> dict[str, dict[str, Any]]:
         if not run_ids:
             continue
         try:
-            _spec, design = spec_and_design(sid, rec["spec"])
+            _spec, design = spec_and_design(sid, rec["spec"], ss)
         except Exception:  # noqa: BLE001 - a spec of an older version: no factor columns
             continue
         for i, run_id in run_ids.items():
@@ -239,12 +239,15 @@ def study_view(st: RunStore, study_id: str) -> dict[str, Any] | None:
     rec = ss.get(study_id)
     if rec is None:
         return None
-    spec, design = spec_and_design(study_id, rec["spec"])
+    from ..studies import is_optimize, optimize_rows
+
+    spec, design = spec_and_design(study_id, rec["spec"], ss)
     cases = ss.cases(study_id)
     counts: dict[str, int] = {}
     for c in cases.values():
         counts[c.get("status", "?")] = counts.get(c.get("status", "?"), 0) + 1
-    rows = table_rows(spec, design, build_outcomes(ss, study_id, len(design)))
+    optimize = is_optimize(rec["spec"])
+    rows = optimize_rows(spec, cases) if optimize else table_rows(spec, design, build_outcomes(ss, study_id, len(design)))
     n = rec["n_cases"]
     ended = counts.get("succeeded", 0) + counts.get("failed", 0)
     unit_of = unit_for  # the dashboard's one unit lookup
@@ -253,12 +256,52 @@ def study_view(st: RunStore, study_id: str) -> dict[str, Any] | None:
                            else f.distribution.to_dict())} for f in spec.factors]
     responses = [{"name": r.name, "path": r.path, "unit": unit_of(r.path)} for r in spec.responses]
     result = rec.get("result") if rec["status"] == "succeeded" else None
-    return {"rec": rec, "spec": spec, "name": spec.name or f"study {study_id[:8]}", "factors": factors,
+    opt = optimization_view(spec, rec["spec"], (result or {}).get("optimization"), cases) if optimize else None
+    return {"rec": rec, "spec": spec, "optimize": opt, "name": spec.name or f"study {study_id[:8]}", "factors": factors,
             "responses": responses, "rows": rows, "counts": counts, "n_cases": n, "ended": ended,
             "percent": int(100 * ended / n) if n else 100, "status_text": status_text(rec["status"], n, counts),
             "terminal": rec["status"] in ("succeeded", "failed", "canceled"), "result": result,
             "full_runs": {int(k): v for k, v in ss.r.hgetall(ss.key(study_id, "fullruns")).items()},
             "created": ts(rec.get("created_at")), "finished": ts(rec.get("finished_at"))}
+
+
+def optimization_view(spec, spec_dict: dict, block: dict | None, cases: dict[int, dict]) -> dict[str, Any]:
+    """The optimisation part of the study page: objectives, constraints, budget and (once it has
+    succeeded) the front with intervals, the recommendation and the evaluation counts."""
+    d = spec_dict.get("design") or {}
+    objectives = [{"path": o.get("path"), "name": o.get("name") or o.get("path"), "sense": o.get("sense"),
+                   "unit": unit_for(o.get("path") or "")} for o in (d.get("objectives") or [])]
+    out: dict[str, Any] = {"objectives": objectives, "constraints": d.get("constraints") or [],
+                           "budget": d.get("budget") or {}, "algorithm": d.get("algorithm"), "batch": d.get("batch"),
+                           "reevaluate_rovers": d.get("reevaluate_rovers"),
+                           "n_reevaluations": sum(1 for c in cases.values() if c.get("reevaluation_of") is not None),
+                           "n_cached": sum(1 for c in cases.values() if c.get("deduplicated")),
+                           "front": [], "recommended": None, "n_feasible": None, "last": None}
+    if not block:
+        return out
+    objectives = [{**o, "path": o2.get("path", o.get("path")), "name": o2.get("name") or o.get("name"),
+                   "sense": o2.get("sense", o.get("sense"))}
+                  for o, o2 in zip(objectives, block.get("objectives") or objectives)] or objectives
+    out["objectives"] = objectives
+    rec = block.get("recommended") or None
+    front = []
+    for p in block.get("front") or []:
+        resp = p.get("responses") or {}
+        vals = []
+        for o in objectives:
+            key = o["name"] if o["name"] in resp else o["path"]
+            iv = (p.get("intervals") or {}).get(o["path"]) or (p.get("intervals") or {}).get(o["name"]) or [None, None]
+            vals.append({"value": resp.get(key), "low": iv[0] if iv else None, "high": iv[1] if len(iv or []) > 1 else None})
+        front.append({"index": p["index"], "factors": p.get("factors") or {}, "objectives": vals,
+                      "recommended": bool(rec) and rec.get("index") == p["index"],
+                      "n_rovers": (cases.get(p["index"]) or {}).get("n_rovers")})
+    out["front"] = front
+    out["recommended"] = rec
+    out["n_feasible"] = len(block.get("feasible") or [])
+    out["n_evaluations"] = len(block.get("evaluations") or [])
+    conv = block.get("convergence") or []
+    out["last"] = conv[-1] if conv else None
+    return out
 
 
 MAX_DESIGN_COLUMNS = 3

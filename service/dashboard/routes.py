@@ -288,6 +288,7 @@ def run_json(request: Request, run_id: str, doc: str):
 # ---------------------------------------------------------------- one study
 
 STUDY_FILES = {"sensitivity.png": "image/png", "tornado.png": "image/png", "scatter.png": "image/png",
+               "pareto.png": "image/png", "convergence.png": "image/png",
                "result.json": "application/json", "table.csv": "text/csv"}
 
 
@@ -327,7 +328,13 @@ def study_table(request: Request, study_id: str):
 
     _owner(request)
     v = _study(request, study_id)
-    return Response(table_csv(v["spec"], v["rows"]), media_type="text/csv",
+    if v.get("optimize") is not None:
+        from ..studies import optimize_table_csv
+
+        text = optimize_table_csv(v["spec"], v["rows"], (v.get("result") or {}).get("optimization"))
+    else:
+        text = table_csv(v["spec"], v["rows"])
+    return Response(text, media_type="text/csv",
                     headers={"Content-Disposition": f'attachment; filename="{study_id}-table.csv"'})
 
 

@@ -27,7 +27,14 @@ router = APIRouter(prefix="/studies", tags=["studies"])
 
 StudyId = Annotated[str, PathParam(pattern=r"^[0-9a-f]{32}$", description="study id (32 hex digits)")]
 ARTIFACTS = {"table.csv": "text/csv", "result.json": "application/json", "sensitivity.png": "image/png",
-             "tornado.png": "image/png", "scatter.png": "image/png"}
+             "tornado.png": "image/png", "scatter.png": "image/png", "pareto.png": "image/png",
+             "convergence.png": "image/png"}
+#: the files of each kind of study (an optimisation has a Pareto and a convergence plot instead)
+DOE_ARTIFACTS = ("table.csv", "result.json", "sensitivity.png", "tornado.png", "scatter.png")
+
+
+def artifact_names(spec: dict) -> tuple[str, ...]:
+    return S.OPT_ARTIFACTS if S.is_optimize(spec) else DOE_ARTIFACTS
 _CFG = ConfigDict(extra="forbid")
 
 
@@ -55,14 +62,53 @@ class FactorModel(BaseModel):
     distribution: DistributionModel | None = None
 
 
+class ObjectiveModel(BaseModel):
+    model_config = _CFG
+    path: str = Field(max_length=500, description="dotted path of the response, e.g. metrics.coverage.global_fraction")
+    sense: str = Field("maximize", max_length=20, description="maximize (default) or minimize")
+    reference: float | None = Field(None, description="hypervolume reference coordinate in the response's units "
+                                    "(null: from the evaluations' worst values)")
+
+
+class ConstraintModel(BaseModel):
+    model_config = _CFG
+    path: str = Field(max_length=500, description="dotted path of the response")
+    op: str = Field(max_length=2, description="<= or >=")
+    value: float
+
+
+class BudgetModel(BaseModel):
+    model_config = _CFG
+    cases: int | None = Field(None, description="search evaluations (the re-evaluations of the "
+                              "front, at most reevaluate_max, come on top)")
+    rover_steps: float | None = Field(None, description="estimated integration steps summed over the search "
+                                      "evaluations [rover-steps]")
+
+
 class DesignModel(BaseModel):
     model_config = _CFG
-    type: Literal["full_factorial", "latin_hypercube", "sobol", "morris", "monte_carlo", "list"]
+    type: Literal["full_factorial", "latin_hypercube", "sobol", "morris", "monte_carlo", "list", "optimize"]
     samples: int | None = Field(None, ge=1, le=1_000_000, description="LHS / Monte Carlo: cases; sobol: base N (power of 2; N(D+2) cases, N(2D+2) with second_order); morris: trajectories (N(D+1) cases)")
     second_order: bool = False
     num_levels: int = Field(4, ge=2, le=100, description="Morris grid levels (even)")
     optimization: Literal["random-cd", "lloyd"] | None = None
     cases: list[dict[str, Any]] | None = Field(None, max_length=20_000, description="list design: {factor: value} per case")
+    objectives: list[ObjectiveModel | str] | None = Field(None, max_length=3, description="optimize: 1-3 objectives "
+                                                          "{path, sense: maximize|minimize, reference}")
+    constraints: list[str | ConstraintModel] | None = Field(
+        None, max_length=100, description="optimize: constraints on responses, 'PATH <= VALUE' / 'PATH >= VALUE' "
+        "or {path, op, value}, e.g. 'metrics.power.negative_margin_fraction <= 0.05'")
+    budget: BudgetModel | None = Field(None, description="optimize: evaluation budget (cases and/or rover_steps), "
+                                       "admitted by cost like every study")
+    algorithm: str | None = Field(None, max_length=20, description="optimize: the Optuna sampler, one of auto "
+                                  "(default: TPE, or NSGA-II for several objectives and over 300 cases), tpe, nsga2, "
+                                  "gp, random")
+    batch: int | None = Field(None, description="optimize: candidates in flight at once (1-1000, default 4) on the "
+                              "workers (asynchronous ask/tell: a finished case is told and the next asked at once)")
+    reevaluate_rovers: int | None = Field(None, description="optimize: rovers of the re-evaluation of the "
+                                          "front's candidates before they are reported (null: 4 x base n_rovers)")
+    reevaluate_max: int | None = Field(None, description="optimize: front points re-evaluated at most (0-1000, "
+                                       "default 10)")
 
 
 class ResponseModel(BaseModel):
@@ -86,7 +132,9 @@ class StudyRequest(BaseModel):
                                                   "makes every batched case reach that precision)")
     factors: list[FactorModel] = Field(default_factory=list, max_length=100)
     design: DesignModel
-    responses: list[str | ResponseModel] = Field(min_length=1, max_length=100)
+    responses: list[str | ResponseModel] = Field(default_factory=list, max_length=100,
+                                                 description="at least one (optimize: the objectives' and "
+                                                             "constraints' paths are added)")
     seed: int = Field(0, ge=0, lt=2**63, description="seeds the design (and per-case seeds)")
     case_seeds: Literal["common", "per_case"] = Field("common", description="common: every case runs with base.seed (common random numbers; identical cases hit the run cache); per_case: SeedSequence(seed).spawn")
     max_in_flight: int = Field(16, ge=1, le=10_000, description="execution runs: runs of this study queued or running at once")
@@ -131,6 +179,73 @@ class StudyList(BaseModel):
     next: str | None = None
 
 
+_OPEN = ConfigDict(extra="allow")  # the optimiser may add fields: they pass through
+
+
+class OptimizationEvaluation(BaseModel):
+    model_config = _OPEN
+    index: int = Field(description="case index (row of the table)")
+    factors: dict[str, Any]
+    responses: dict[str, float | None] | None = Field(None, description="by response name (null: still pending)")
+    stderr: dict[str, float | None] | None = Field(None, description="Monte Carlo standard error per response")
+    status: Literal["pending", "succeeded", "failed"] | None = None
+    feasible: bool | None = Field(None, description="every constraint met by the mean")
+    surely_feasible: bool | None = Field(None, description="every constraint met by the whole 95 % interval")
+    violation: float | None = Field(None, description="summed relative constraint violation (0: feasible)")
+    n_rovers: int | None = Field(None, description="rovers the evaluation ran [-]")
+    reevaluation_of: int | None = Field(None, description="the evaluation this one repeats with more rovers")
+    seed: int | None = Field(None, description="simulation seed (the study's common seed)")
+    rover_steps: float | None = Field(None, description="integration steps of the evaluation [rover-steps]")
+
+
+class FrontPoint(BaseModel):
+    model_config = _OPEN
+    index: int = Field(description="case index of the search evaluation")
+    factors: dict[str, Any]
+    responses: dict[str, float | None] = Field(default_factory=dict, description="reported numbers (re-evaluated "
+                                               "where the point was re-evaluated)")
+    stderr: dict[str, float | None] = Field(default_factory=dict)
+    intervals: dict[str, list[float | None] | None] = Field(default_factory=dict, description="per objective and "
+                                                            "constraint path: [low, high] 95 % Monte Carlo interval")
+    reevaluated: bool | None = Field(None, description="the numbers come from the re-evaluation with more rovers")
+    n_rovers: int | None = None
+    feasible: bool | None = None
+    surely_feasible: bool | None = None
+    violation: float | None = None
+
+
+class Recommended(FrontPoint):
+    why: str | None = Field(None, description="best feasible (one objective), knee of the front (several), "
+                                              "least infeasible (no feasible point)")
+
+
+class ConvergencePoint(BaseModel):
+    model_config = _OPEN
+    evaluations: int = Field(description="search evaluations told so far")
+    best: float | None = Field(None, description="one objective: best feasible value so far")
+    hypervolume: float | None = Field(None, description="several objectives: hypervolume of the feasible points")
+
+
+class OptimizationResult(BaseModel):
+    model_config = _OPEN
+    objectives: list[dict[str, Any]] = Field(description="{path, sense[, reference]}")
+    constraints: list[dict[str, Any]] = Field(default_factory=list, description="{path, op, value, text}")
+    algorithm: str | None = Field(None, description="the sampler used (auto resolved)")
+    evaluations: list[OptimizationEvaluation] = Field(description="every evaluation, re-evaluations included")
+    feasible: list[int] = Field(default_factory=list, description="indices of the feasible search evaluations")
+    front: list[FrontPoint] = Field(description="the Pareto front: feasible points no other one dominates by its "
+                                    "interval, with their intervals")
+    recommended: Recommended | None = None
+    convergence: list[ConvergencePoint] = Field(default_factory=list, description="best value / hypervolume by "
+                                                "evaluation")
+    reference_point: list[float] | None = Field(None, description="hypervolume reference (objective units)")
+    budget: dict[str, Any] = Field(default_factory=dict, description="budget and what was used of it")
+    seed: int | None = Field(None, description="the optimiser's seed")
+    common_seed: int | None = Field(None, description="the simulation seed of every candidate (common random numbers)")
+    done: bool | None = None
+    dominance: str | None = Field(None, description="the dominance rule used for the front")
+
+
 class StudyResult(BaseModel):
     id: str
     status: str
@@ -151,6 +266,9 @@ class StudyResult(BaseModel):
     noise: dict[str, Any] = Field(default_factory=dict, description="per response: do the differences between cases "
                                   "exceed their Monte Carlo noise (chi^2 test on the cases' standard errors)")
     failed_cases: list[dict[str, Any]]
+    optimization: OptimizationResult | None = Field(None, description="design optimize: every evaluation, the "
+                                                    "feasible set, the Pareto front with intervals, the recommended "
+                                                    "design and the convergence")
     artifacts: dict[str, str]
     created_at: datetime
     finished_at: datetime | None = None
@@ -208,7 +326,7 @@ def _status(request: Request, ss: S.StudyStore, rec: dict) -> dict:
     links = {"self": str(request.url_for("get_study", study_id=rec["id"]))}
     if rec["status"] == "succeeded":
         links["result"] = str(request.url_for("get_study_result", study_id=rec["id"]))
-        for name in ARTIFACTS:
+        for name in artifact_names(rec["spec"]):
             links[name] = str(request.url_for("get_study_artifact", study_id=rec["id"], name=name))
     spec = rec["spec"]
     text = S.status_text(rec["status"], n, counts)
@@ -240,18 +358,29 @@ def submit_study(request: Request, response: Response, body: StudyRequest, setti
         if m.distribution is not None:
             f["distribution"] = m.distribution.model_dump(mode="json", exclude_none=True)
     raw["responses"] = [r if isinstance(r, str) else r.model_dump(mode="json", exclude_none=True) for r in body.responses]
+    for k in ("objectives", "constraints"):
+        if body.design.__dict__.get(k) is not None:
+            raw["design"][k] = [x if isinstance(x, str) else x.model_dump(mode="json", exclude_none=True)
+                                for x in getattr(body.design, k)]
+    if body.design.budget is not None:
+        raw["design"]["budget"] = body.design.budget.model_dump(mode="json", exclude_none=True)
     try:  # parse_spec checks base, factor ranges / levels / distributions against the parameter schema
         spec = parse_spec(raw)
-        design = build_design(spec)
+        design = None if spec.design.type == "optimize" else build_design(spec)
     except StudyError as exc:  # every problem at once, each naming its field (factors[0].range ...)
         kind = "invalid-parameters" if all(e["field"].startswith("base.") for e in exc.errors) else "invalid-study"
         raise ProblemException(422, str(exc), kind=kind, title="Invalid study", errors=exc.errors) from None
     except ValueError as exc:  # a sampler's own check (SALib / scipy)
         raise ProblemException(422, f"design: {exc}", kind="invalid-study", title="Invalid study",
                                errors=[{"field": "design", "message": str(exc)}]) from None
-    check_study_cost(spec, design, settings)
+    cost = check_study_cost(spec, design, settings)
     ss = _ss(st, settings)
-    sid, token = ss.create(owner, spec.to_dict(), len(design))
+    if spec.design.type == "optimize":
+        sd = spec.to_dict()
+        n = S.planned_evaluations(spec, S.optimize_case_cost(spec))  # what the budget allows (progress)
+        sid, token = ss.create(owner, sd, n)
+    else:
+        sid, token = ss.create(owner, spec.to_dict(), len(design))
     try:
         S.enqueue_tick(_celery(request, queue, settings), settings.queue, sid, token)
     except Exception:  # noqa: BLE001 - broker down: fail visibly
@@ -329,17 +458,25 @@ def get_study_result(request: Request, study_id: StudyId, st: StoreDep, settings
 
     ss = _ss(st, settings)
     rec = _finished(ss, study_id)
-    spec, design = S.spec_and_design(study_id, rec["spec"])
-    rows = table_rows(spec, design, S.build_outcomes(ss, study_id, len(design)))
-    if format == "csv":
-        return Response(table_csv(spec, rows), media_type="text/csv",
-                        headers={"Content-Disposition": f'attachment; filename="{study_id}-table.csv"'})
     res = rec["result"]
+    if S.is_optimize(rec["spec"]):
+        spec = S.spec_and_design(study_id, rec["spec"])[0]
+        rows = S.optimize_rows(spec, ss.cases(study_id))
+        text = S.optimize_table_csv(spec, rows, res.get("optimization"))
+    else:
+        spec, design = S.spec_and_design(study_id, rec["spec"])
+        rows = table_rows(spec, design, S.build_outcomes(ss, study_id, len(design)))
+        text = None
+    if format == "csv":
+        return Response(text if text is not None else table_csv(spec, rows), media_type="text/csv",
+                        headers={"Content-Disposition": f'attachment; filename="{study_id}-table.csv"'})
     return {"id": study_id, "status": rec["status"], "spec": rec["spec"], "n_cases": res["n_cases"],
             "n_succeeded": res["n_succeeded"], "n_failed": res["n_failed"], "columns": table_columns(spec),
             "table": rows, "summary": res["summary"], "sobol": res.get("sobol"), "morris": res.get("morris"),
             "effects": res["effects"], "noise": res.get("noise") or {}, "failed_cases": res["failed_cases"],
-            "artifacts": {n: str(request.url_for("get_study_artifact", study_id=study_id, name=n)) for n in ARTIFACTS},
+            "optimization": res.get("optimization"),
+            "artifacts": {n: str(request.url_for("get_study_artifact", study_id=study_id, name=n))
+                          for n in artifact_names(rec["spec"])},
             "created_at": _ts(rec["created_at"]), "finished_at": _ts(rec.get("finished_at"))}
 
 
@@ -349,10 +486,13 @@ def get_study_result(request: Request, study_id: StudyId, st: StoreDep, settings
                        503: {"description": "the artifact store is unavailable (Retry-After)"},
                        **problem_responses(401, 404, 409, 422)})
 def get_study_artifact(request: Request, study_id: StudyId,
-                       name: Annotated[str, PathParam(pattern="^(table\\.csv|result\\.json|sensitivity\\.png|tornado\\.png|scatter\\.png)$")],
+                       name: Annotated[str, PathParam(pattern="^(table\\.csv|result\\.json|sensitivity\\.png|tornado\\.png|scatter\\.png|pareto\\.png|convergence\\.png)$")],
                        st: StoreDep, settings: SettingsDep, _owner: OwnerDep):
     ss = _ss(st, settings)
-    _finished(ss, study_id)
+    rec = _finished(ss, study_id)
+    if name not in artifact_names(rec["spec"]):
+        raise ProblemException(404, f"study {study_id} ({rec['spec']['design']['type']}) has no {name}",
+                               kind="artifact-missing", title="Artifact not found")
     store = settings.artifact_store()
     try:
         S.ensure_plots(ss, study_id, store)  # plots: drawn on first request
@@ -367,7 +507,7 @@ def _case_index(ss: S.StudyStore, study_id: str, index: int) -> tuple[dict, Any,
     rec = ss.get(study_id)
     if rec is None:
         raise _not_found(study_id)
-    spec, design = S.spec_and_design(study_id, rec["spec"])
+    spec, design = S.spec_and_design(study_id, rec["spec"], ss)
     if not 0 <= index < len(design):
         raise ProblemException(404, f"study {study_id} has cases 0..{len(design) - 1}, not {index}",
                                kind="case-not-found", title="Case not found")
@@ -386,8 +526,9 @@ def _case_body(request: Request, ss: S.StudyStore, study_id: str, index: int, sp
         links["run"] = str(request.url_for("get_run", run_id=run_id))
     values = {k: (v.item() if hasattr(v, "item") else v) for k, v in design.cases[index].items()}
     seed = design.seeds[index]
+    params = c.get("params") or case_parameters(spec, design.cases[index], seed)  # optimize: as asked
     return {"index": index, "study_id": study_id, "factors": values, "seed": None if seed is None else int(seed),
-            "parameters": case_parameters(spec, design.cases[index], seed), "status": c["status"],
+            "parameters": params, "status": c["status"],
             "responses": c.get("responses") or {}, "stderr": c.get("stderr") or {}, "n_rovers": c.get("n_rovers"),
             "precision": c.get("precision"), "error": c.get("error"), "run_id": run_id, "links": links}
 

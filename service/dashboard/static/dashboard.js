@@ -176,6 +176,32 @@
     }
     location.href = "/ui/runs/" + (await r.json()).id;
   });
+  // ---------------------------------------------------------------- optimisation front: compare points
+  // each ticked point is run in full (200: its run exists already), then the runs are compared
+  document.addEventListener("change", (ev) => {
+    if (!ev.target.matches || !ev.target.matches("[data-compare-case]")) return;
+    const btn = document.getElementById("front-compare");
+    if (btn) btn.disabled = document.querySelectorAll("[data-compare-case]:checked").length < 2;
+  });
+  document.addEventListener("click", async (ev) => {
+    const b = ev.target.closest("#front-compare");
+    if (!b) return;
+    const picked = [...document.querySelectorAll("[data-compare-case]:checked")].map((x) => x.dataset.compareCase);
+    if (picked.length < 2) return;
+    b.disabled = true;
+    const ids = [];
+    for (const c of picked) {
+      const r = await fetch(API + "/studies/" + c + "/run", { method: "POST", headers: headers() });
+      if (r.status === 401) return toLogin();
+      if (!r.ok) {
+        b.disabled = false;
+        showProblem(document.getElementById("study-problem"), await problemOf(r));
+        return;
+      }
+      ids.push((await r.json()).id);
+    }
+    location.href = "/ui/compare?ids=" + ids.join(",");
+  });
   const expand = document.getElementById("expand-all");
   if (expand) {
     expand.addEventListener("click", (ev) => {

@@ -1,0 +1,235 @@
+"""Optimisation studies on the service (issue 23, points 3 and 4): candidates run as batched cases on
+the real Celery worker processes of conftest, asynchronously (ask/tell, up to ``batch`` in flight),
+with the optimiser's whole state in the study's Redis records; an API SIGKILL mid-study changes
+nothing (the workers carry on, a restarted API reports the same study); results, downloads,
+the run cache for identical candidates, cancel and admission by cost."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import signal
+import time
+
+import httpx
+import pytest
+import redis
+
+from conftest import live_uvicorn, service_env
+
+pytestmark = pytest.mark.timeout(300)
+
+SEED = 5
+BUDGET = 12
+SPEC = {"name": "radius-mass-opt",
+        "base": {"mission": {"n_rovers": 12, "duration_sols": 20}, "metrics": {"enabled": False}, "seed": SEED},
+        "factors": [{"name": "rover.radius_m", "range": [1.5, 4.5]}, {"name": "rover.mass_kg", "range": [8, 30]}],
+        "design": {"type": "optimize",
+                   "objectives": [{"path": "statistics.distance_km.avg", "sense": "maximize"},
+                                  {"path": "statistics.max_speed_ms.max", "sense": "minimize"}],
+                   "constraints": ["statistics.fraction_of_rovers_that_moved >= 0.25"],
+                   "budget": {"cases": BUDGET}, "batch": 2, "reevaluate_max": 2, "reevaluate_rovers": 24},
+        "seed": 11}
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _store(worker_settings):
+    from service.studies import StudyStore
+
+    r = redis.Redis.from_url(worker_settings["redis_url"], decode_responses=True)
+    return StudyStore(r, worker_settings["key_prefix"], 3600)
+
+
+def _ended(ss, sid) -> int:
+    return sum(1 for c in ss.cases(sid).values() if c["status"] in ("succeeded", "failed"))
+
+
+def _until(cond, timeout, what):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        v = cond()
+        if v:
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def _uvicorn_pid(base: str) -> int:
+    import psutil
+
+    port = base.rsplit(":", 1)[1]
+    kids = [p for p in psutil.Process(os.getpid()).children() if "uvicorn" in " ".join(p.cmdline())
+            and port in p.cmdline()]
+    assert len(kids) == 1, kids
+    return kids[0].pid
+
+
+def _wait_done(base, sid, timeout=150):
+    def done():
+        s = httpx.get(f"{base}/v1/studies/{sid}", timeout=10).json()
+        return s if s["status"] in ("succeeded", "failed", "canceled") else None
+    return _until(done, timeout, f"study {sid} to end")
+
+
+def test_optimisation_on_workers_survives_an_api_sigkill(worker_settings, workers, tmp_path):
+    from sim_core.studies import LocalSimulationModel, parse_spec
+    from sim_core.studies.optimize import Optimizer
+
+    from service.studies import _history
+
+    ss = _store(worker_settings)
+    env = service_env(**worker_settings, warm_environment="false")
+    t0 = time.monotonic()
+    with live_uvicorn(env, tmp_path / "api-1.log") as base:
+        r = httpx.post(base + "/v1/studies", json=SPEC, timeout=30)
+        assert r.status_code == 202, r.text
+        sid = r.json()["id"]
+        assert r.json()["progress"]["cases_total"] == BUDGET + 2  # search budget + re-evaluations at most
+        assert r.json()["design"]["type"] == "optimize"
+        _until(lambda: _ended(ss, sid) >= 2, 60, "two evaluations")
+        pid = _uvicorn_pid(base)
+        os.kill(pid, signal.SIGKILL)
+        with pytest.raises(httpx.HTTPError):
+            httpx.get(base + "/healthz", timeout=2)
+        at_kill = _ended(ss, sid)
+        assert ss.status(sid) == "running" and at_kill < BUDGET, (ss.status(sid), at_kill)
+        # no API at all: the workers tell the finished cases and ask the next ones themselves
+        _until(lambda: _ended(ss, sid) >= at_kill + 2, 60, "evaluations while the API is down")
+    print(f"API killed after {at_kill} evaluations, {time.monotonic() - t0:.1f} s")
+    with live_uvicorn(env, tmp_path / "api-2.log") as base:
+        done = _wait_done(base, sid)
+        assert done["status"] == "succeeded", done
+        print(f"succeeded after {time.monotonic() - t0:.1f} s")
+        res = httpx.get(f"{base}/v1/studies/{sid}/result", timeout=30).json()
+        o = res["optimization"]
+        cases = dict(sorted(ss.cases(sid).items()))
+        n = len(cases)
+        # the same budget as without the kill: 12 search evaluations, then the front's re-evaluations
+        assert sorted(cases) == list(range(n))
+        search = [i for i, c in cases.items() if c["reevaluation_of"] is None]
+        reev = [i for i, c in cases.items() if c["reevaluation_of"] is not None]
+        assert search == list(range(BUDGET)) and 1 <= len(reev) <= 2, (search, reev)
+        assert max(search) < min(reev)  # re-evaluation begins once every search evaluation is in
+        assert all(cases[i]["n_rovers"] == 24 and cases[i]["params"]["mission"]["n_rovers"] == 24 for i in reev)
+        assert all(cases[i]["n_rovers"] == 12 for i in search)
+        # asynchronous ask/tell: never more than batch (2) in flight, and a candidate is asked as soon
+        # as one ends while the other still runs (no lock-step generations)
+        spans = [(c["sent_at"], c["ended_at"]) for c in cases.values()]
+        t00 = spans[0][0]
+        print("asked / ended [s]:", [(i, round(a - t00, 2), round(b - t00, 2)) for i, (a, b) in enumerate(spans)])
+        assert max(sum(1 for a, b in spans if a <= t < b) for t, _ in spans) <= 2
+        overlapping = sum(1 for j, (a, _) in enumerate(spans) if any(s0 < a < s1 for k, (s0, s1) in enumerate(spans)
+                                                                     if k < j and cases[k]["reevaluation_of"] is None))
+        assert overlapping >= BUDGET // 2, spans
+        assert all(c["status"] == "succeeded" and c["params"]["seed"] == SEED for c in cases.values())  # common seed
+        assert done["progress"]["cases_total"] == n and done["progress"]["cases_succeeded"] == n
+        assert o["budget"]["used_cases"] == BUDGET and o["budget"]["reevaluations"] == len(reev)
+        assert [e["index"] for e in o["evaluations"]] == list(range(n))
+        assert o["algorithm"] == "tpe" and o["seed"] == 11
+        # the state in Redis *is* the optimiser: replaying the records gives the reported front
+        spec = parse_spec(res["spec"])
+        again = Optimizer.replay(spec, _history(cases)).result()
+        assert [p["index"] for p in again["front"]] == [p["index"] for p in o["front"]]
+        assert again["recommended"]["index"] == o["recommended"]["index"]
+        front = o["front"]
+        assert front and o["recommended"]["index"] in {p["index"] for p in front}
+        assert o["recommended"]["why"] == "knee of the front"
+        for p in front:
+            for path in ("statistics.distance_km.avg", "statistics.max_speed_ms.max"):
+                lo, hi = p["intervals"][path]
+                assert lo <= p["responses"][path] <= hi
+        assert len(o["convergence"]) == BUDGET and all(c["hypervolume"] is not None for c in o["convergence"][-3:])
+        # a worker's evaluation is the single-process simulation of the same parameters
+        k = o["recommended"]["index"]
+        rec = cases[k]
+        stats = LocalSimulationModel(metrics=False).evaluate(rec["params"])["statistics"]
+        assert rec["responses"]["statistics.distance_km.avg"] == stats["distance_km"]["avg"]
+        assert res["table"][k]["responses"]["statistics.distance_km.avg"] == stats["distance_km"]["avg"]
+        # downloads
+        assert set(res["artifacts"]) == {"table.csv", "result.json", "pareto.png", "convergence.png", "scatter.png"}
+        for name in ("pareto.png", "convergence.png"):
+            png = httpx.get(res["artifacts"][name], timeout=60)
+            assert png.status_code == 200 and png.content[:8] == PNG, (name, png.text[:300])
+            assert png.headers["content-type"] == "image/png"
+        table = httpx.get(res["artifacts"]["table.csv"], timeout=30)
+        assert table.text == httpx.get(f"{base}/v1/studies/{sid}/result?format=csv", timeout=30).text
+        rows = list(csv.DictReader(io.StringIO(table.text)))
+        assert len(rows) == n and {r["on_front"] for r in rows} == {"True", "False"}
+        assert [int(r["case"]) for r in rows if r["on_front"] == "True"] == sorted(p["index"] for p in front)
+        assert {r["reevaluation_of"] for r in rows if int(r["case"]) in reev} == {str(cases[i]["reevaluation_of"]) for i in reev}
+        full = json.loads(httpx.get(res["artifacts"]["result.json"], timeout=30).text)
+        assert full["optimization"]["front"] == front
+        assert httpx.get(f"{base}/v1/studies/{sid}/artifacts/sensitivity.png", timeout=30).status_code == 404
+        # a front point's case: the parameters it ran (a POST /v1/runs body)
+        case = httpx.get(f"{base}/v1/studies/{sid}/cases/{reev[0]}", timeout=30).json()
+        assert case["parameters"]["mission"]["n_rovers"] == 24 and case["status"] == "succeeded"
+
+
+def test_identical_candidates_cancel_and_admission(client, worker_settings):
+    ss = _store(worker_settings)
+    # two possible designs, six evaluations: the repeats come from the study's run cache
+    twins = {**SPEC, "name": "twins", "factors": [{"name": "rover.radius_m", "levels": [2.5, 4.0]}],
+             "design": {**SPEC["design"], "budget": {"cases": 6}, "batch": 1, "reevaluate_max": 0,
+                        "objectives": [{"path": "statistics.distance_km.avg", "sense": "maximize"}]}}
+    r = client.post("/v1/studies", json=twins)
+    assert r.status_code == 202, r.text
+    sid = r.json()["id"]
+    t0 = time.monotonic()
+    st = _until(lambda: (lambda s: s if s["status"] != "running" and s["status"] != "queued" else None)(
+        client.get(f"/v1/studies/{sid}").json()), 90, "twins study")
+    print(f"twins: {time.monotonic() - t0:.1f} s")
+    assert st["status"] == "succeeded", st
+    cases = dict(sorted(ss.cases(sid).items()))
+    assert len(cases) == 6
+    firsts = {}
+    for i, c in sorted(cases.items()):
+        key = json.dumps(c["params"], sort_keys=True)
+        if key in firsts:
+            assert c["deduplicated"] and c["duplicate_of"] == firsts[key]
+            assert c["responses"] == cases[firsts[key]]["responses"]
+            assert "worker" not in c  # never simulated
+        else:
+            firsts[key] = i
+            assert not c["deduplicated"] and c["worker"]
+    assert len(firsts) <= 2 and st["progress"]["cases_cached"] == 6 - len(firsts) >= 4
+    res = client.get(f"/v1/studies/{sid}/result").json()
+    assert res["optimization"]["recommended"]["why"] == "best feasible"
+    assert res["optimization"]["recommended"]["factors"] == {"rover.radius_m": 4.0}  # bigger rolls farther
+
+    # cancel: at once, and nothing is asked or recorded afterwards
+    slow = {**SPEC, "name": "to-cancel", "base": {**SPEC["base"], "mission": {"n_rovers": 6, "duration_sols": 8}},
+            "design": {**SPEC["design"], "budget": {"cases": 40}}}
+    r = client.post("/v1/studies", json=slow)
+    assert r.status_code == 202, r.text
+    sid = r.json()["id"]
+    _until(lambda: _ended(ss, sid) >= 1, 60, "first evaluation")
+    c = client.delete(f"/v1/studies/{sid}")
+    assert c.status_code == 202 and c.json()["status"] == "canceled"
+    before = ss.cases(sid)
+    time.sleep(3)
+    after = ss.cases(sid)
+    assert after == before and len(after) < 40
+    assert client.get(f"/v1/studies/{sid}").json()["status"] == "canceled"
+
+    # admission by cost: the budget (plus the re-evaluations) against max_study_rover_steps
+    big = {**SPEC, "base": {**SPEC["base"], "mission": {"n_rovers": 100_000, "duration_sols": 300}},
+           "design": {**SPEC["design"], "budget": {"cases": 5000}}}
+    r = client.post("/v1/studies", json=big)
+    assert r.status_code == 422, r.text
+    p = r.json()
+    assert p["type"].endswith("/run-too-large") and p["errors"][0]["field"] == "design.budget.cases", p
+    assert p["errors"][0]["estimate"] > p["errors"][0]["limit"]
+    steps = {**big, "design": {**big["design"], "budget": {"rover_steps": 1e15}}}
+    p = client.post("/v1/studies", json=steps).json()
+    assert p["errors"][0]["field"] == "design.budget.rover_steps", p
+    # every problem of the design at once, each naming its field
+    bad = {**SPEC, "design": {"type": "optimize", "objectives": [{"path": "statistics.distance_km.avg",
+                                                                   "sense": "maximise"}],
+                              "constraints": ["distance < 3"], "algorithm": "cma", "batch": 0}}
+    r = client.post("/v1/studies", json=bad)
+    assert r.status_code == 422, r.text
+    fields = {e["field"] for e in r.json()["errors"]}
+    assert {"design.objectives[0].sense", "design.constraints[0]", "design.budget", "design.algorithm",
+            "design.batch"} <= fields, r.json()
