@@ -111,6 +111,21 @@ def test_example_recommendation_written_design_unchanged_then_applied(tmp_path, 
     assert "applied: SwarmSim.Design.radius_m = %s on 'Tumbleweed Rover'" % r in capsys.readouterr().out
 
 
+def test_apply_design_puts_a_mission_factor_into_the_mission_element(tmp_path):
+    aird = _example(tmp_path)
+    assert tumbleweed(["capella", "optimize", str(aird), "--component", ROVER, "--maximize", "total_distance_km",
+                       "--factor", "n_rovers=3,4", "--factor", "rover.radius_m=2:3", "--apply-design", *TINY]) == 0
+    opt = _groups(aird)[o.OPT_GROUP]
+    assert opt["status"].value == "RECOMMENDED" and opt["design_applied"].value is True
+    n = opt["recommended.n_rovers"].value
+    assert type(opt["recommended.n_rovers"]).__name__ == "IntegerPropertyValue" and n in (3, 4)
+    mission = _groups(aird, MISSION)[m.MISSION_GROUP]  # n_rovers is a SwarmSim.Mission property of the PA root
+    assert mission["n_rovers"].value == n and type(mission["n_rovers"]).__name__ == "IntegerPropertyValue"
+    design = _groups(aird)[m.DESIGN_GROUP]
+    assert design["radius_m"].value == opt["recommended.radius_m"].value and 2 <= design["radius_m"].value <= 3
+    assert "n_rovers" not in design  # a mission parameter never lands in the rover's design group
+
+
 def test_no_feasible_design_is_reported_and_never_applied(tmp_path, capsys):
     aird = _example(tmp_path)
     assert tumbleweed(["capella", "optimize", str(aird), "--component", ROVER, "--maximize", "distance_km_avg",
