@@ -813,6 +813,9 @@ def optimize_component(model_path, component=None, maximize=(), minimize=(), con
     opt = result.get("optimization")
     if not isinstance(opt, dict):
         raise OptimizationFailed("the study result has no 'optimization' block (is it an optimisation study?)")
+    failed = o.all_failed(opt, result.get("table"))
+    if failed:
+        raise OptimizationFailed(failed)
     csv_name = _front_csv_path(model_path, rover)
     values = o.recommended_values(opt, facs) if o.is_feasible(opt) else {}
     applied = []

@@ -379,6 +379,19 @@ def _fkey(f):
     return f.prop or f.api
 
 
+def all_failed(opt, table=()):
+    """``None`` when some evaluation succeeded, else a line saying why every one failed (the first error,
+    from the evaluations or the study's ``table``)."""
+    evals = [e for e in opt.get("evaluations") or [] if isinstance(e, dict)]
+    if opt.get("recommended") or any(e.get("status", "succeeded") == "succeeded" for e in evals):
+        return None
+    errs = [e.get("error") for e in list(evals) + [r for r in table or () if isinstance(r, dict)] if e.get("error")]
+    err = errs[0] if errs else None
+    if isinstance(err, dict):
+        err = err.get("detail") or err.get("title")
+    return "no evaluation of the study succeeded (%d evaluated)%s" % (len(evals), ": %s" % err if err else "")
+
+
 def is_feasible(opt):
     """Whether the recommended design meets every constraint (the optimiser recommends the least
     infeasible one when none does)."""

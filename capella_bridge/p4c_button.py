@@ -477,6 +477,9 @@ def optimize(api, out=print, timeout_s=None):
     if not isinstance(opt, dict):
         out("%s: the study result has no 'optimization' block -- nothing was written" % OPT_TITLE)
         return None
+    if o.all_failed(opt, result.get("table")):
+        out("%s: %s -- nothing was written" % (OPT_TITLE, o.all_failed(opt, result.get("table"))))
+        return None
     folder = os.path.dirname(os.path.abspath(path))
     stem = os.path.splitext(os.path.basename(path))[0]
     import re

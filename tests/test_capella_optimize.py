@@ -242,6 +242,17 @@ def test_thresholds_become_constraints_unless_turned_off(tmp_path):
 
 # ----------------------------------------------------------------------------- write safety
 
+def test_a_study_whose_every_evaluation_fails_exits_4_and_changes_nothing(tmp_path, capsys):
+    aird = _example(tmp_path)
+    before = digest(aird)
+    # coverage needs the mission metrics, which this factor switches off in every candidate
+    assert tumbleweed(["capella", "optimize", str(aird), "--component", ROVER, "--maximize", "coverage_km2",
+                       "--factor", "metrics.enabled=false,false", *TINY]) == 4
+    err = capsys.readouterr().err
+    assert "no evaluation of the study succeeded (5 evaluated): response 'metrics.coverage.union_area_km2'" in err
+    assert digest(aird) == before
+
+
 def test_failed_save_restores_every_file_and_leaves_no_csv(tmp_path, capsys):
     aird = _example(tmp_path)
     blocker = aird.parent / ".tumbleweed_mission.capella.tmp"  # capellambse's temporary file: saving fails
