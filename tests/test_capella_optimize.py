@@ -332,3 +332,71 @@ def test_button_side_of_optimize_imports_only_the_standard_library(path):
             assert top in sys.stdlib_module_names or top in ("__future__", "capella_bridge", "simplified_api"), \
                 f"{path} imports {mod}"
 
+
+
+# ----------------------------------------------------------------------------- through the real service
+
+def test_optimize_through_the_live_service_writes_the_services_recommendation(tmp_path, capsys, monkeypatch):
+    """The real API + a Celery worker (capella_bridge._live_service, own key prefix and queue): the command,
+    ``--study ID`` (writing an existing study's result) and the button, each against the service's own result."""
+    from capella_bridge._live_service import LiveService, ServiceNotReady
+    from capella_bridge.client import ServiceClient
+
+    svc = LiveService(api_key="capella-opt-key", workers=1)
+    try:
+        svc.start()
+    except ServiceNotReady as exc:
+        pytest.fail("the real service could not be started: %s" % exc, pytrace=False)
+    try:
+        aird = _example(tmp_path)
+        assert tumbleweed(["capella", "optimize", str(aird), "--component", ROVER, "--maximize", "distance_km_avg",
+                           "--budget-cases", "4", "--reevaluate-rovers", "4", "--seed", "3", "--url", svc.url,
+                           "--api-key", svc.api_key, "--timeout", "240"]) == 0
+        err = capsys.readouterr().err
+        opt = _groups(aird)[o.OPT_GROUP]
+        sid = opt["study_id"].value
+        assert opt["mode"].value == "service" and len(sid) == 32 and "study %s: %s/ui/studies/%s" % (
+            sid, svc.url, sid) in err  # the study id and its page as soon as it is submitted
+        assert opt["service_url"].value == svc.url and opt["dashboard_url"].value == "%s/ui/studies/%s" % (svc.url, sid)
+        truth = ServiceClient(svc.url, api_key=svc.api_key).study_result(sid)["optimization"]
+        rec = truth["recommended"]
+        # the model holds the service's own numbers (32-bit floats)
+        assert opt["recommended.radius_m"].value == m.f32(rec["factors"]["rover.radius_m"])
+        assert opt["response.distance_km_avg"].value == m.f32(rec["responses"]["statistics.distance_km.avg"])
+        assert [c["path"] for c in truth["constraints"]] == ["statistics.distance_km.avg",
+                                                           "statistics.fraction_of_rovers_that_moved"]
+        assert opt["status"].value == ("RECOMMENDED" if rec["index"] in truth["feasible"] else "NO_FEASIBLE_DESIGN")
+        _, rows = _csv(aird, opt)
+        assert len(rows) == len(truth["front"]) == opt["front_size"].value
+        assert _groups(aird)[m.DESIGN_GROUP]["radius_m"].value == 2.5  # no --apply-design
+
+        # --study ID writes an existing study's result (after a timeout or a failed save), here with --apply-design
+        assert tumbleweed(["capella", "optimize", str(aird), "--component", ROVER, "--maximize", "distance_km_avg",
+                           "--study", sid, "--apply-design", "--url", svc.url, "--api-key", svc.api_key]) == 0
+        opt2 = _groups(aird)[o.OPT_GROUP]
+        assert opt2["study_id"].value == sid and opt2["recommended.radius_m"].value == opt["recommended.radius_m"].value
+        applied = opt2["status"].value == "RECOMMENDED"
+        assert _groups(aird)[m.DESIGN_GROUP]["radius_m"].value == (opt2["recommended.radius_m"].value if applied else 2.5)
+
+        # the button on the service: its own study, one write transaction after it ended
+        model = capellambse.MelodyModel(str(aird))
+        rover = model.pa.all_components.by_name(ROVER)
+        setup = rover.property_value_groups.create(name=o.SETUP_GROUP)
+        for name, kind, value in (("minimize", "String", "max_speed_ms_max"), ("budget_cases", "Integer", 3),
+                                  ("reevaluate_rovers", "Integer", 3), ("use_thresholds", "Boolean", False)):
+            setup.property_values.create(kind + "PropertyValue", name=name, value=value)
+        model.save()
+        for k, v in (("TUMBLEWEED_URL", svc.url), ("TUMBLEWEED_API_KEY", svc.api_key), ("TUMBLEWEED_TIMEOUT_S", "240")):
+            monkeypatch.setenv(k, v)
+        monkeypatch.delenv("TUMBLEWEED_OPTIMIZE_LOCAL", raising=False)
+        events = []
+        run_script(BUTTON, aird, rover.uuid, events)
+        out = capsys.readouterr().out
+        assert events == ["tx_start", "tx_commit", "save"], out
+        opt3 = _groups(aird)[o.OPT_GROUP]
+        assert opt3["mode"].value == "service" and opt3["study_id"].value != sid
+        assert opt3["objectives"].value == "minimize max_speed_ms_max" and opt3["constraints"].value == "none"
+        truth3 = ServiceClient(svc.url, api_key=svc.api_key).study_result(opt3["study_id"].value)["optimization"]
+        assert opt3["recommended.mass_kg"].value == m.f32(truth3["recommended"]["factors"]["rover.mass_kg"])
+    finally:
+        svc.stop()
