@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ast
 import csv
+import os
 import subprocess
 import sys
 
@@ -250,6 +251,22 @@ def test_a_study_whose_every_evaluation_fails_exits_4_and_changes_nothing(tmp_pa
                        "--factor", "metrics.enabled=false,false", *TINY]) == 4
     err = capsys.readouterr().err
     assert "no evaluation of the study succeeded (5 evaluated): response 'metrics.coverage.union_area_km2'" in err
+    assert digest(aird) == before
+
+
+def test_read_only_model_is_refused_before_the_study_runs(tmp_path):
+    from test_capella_models import _without_root_overrides  # root loses CAP_DAC_OVERRIDE: 0444 stops it
+
+    aird = _example(tmp_path)
+    for p in aird.parent.iterdir():
+        os.chmod(p, 0o444)
+    before = digest(aird)
+    proc = subprocess.run([sys.executable, "-m", "sim_core.cli", "capella", "optimize", str(aird), "--component", ROVER,
+                           "--maximize", "distance_km_avg", *TINY], capture_output=True, text=True, cwd=ROOT,
+                          preexec_fn=_without_root_overrides(), timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "cannot write the model file" in proc.stderr and "nothing was submitted" in proc.stderr
+    assert "optimising in this process" not in proc.stderr  # refused before any evaluation
     assert digest(aird) == before
 
 
