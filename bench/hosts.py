@@ -121,6 +121,12 @@ def one(store: str, n_workers: int, body: dict, tmp: Path, redis_url: str, aws: 
         wall = time.perf_counter() - t0
         if s["status"] != "succeeded":
             raise SystemExit(f"bench/hosts.py: run {s['status']}: {s.get('error')}")
+        prov = httpx.get(f"{api}/v1/runs/{run_id}/result", timeout=30).json()["provenance"]
+        chunks = [x for x in prov.get("chunk_wall_time_s") or [] if x is not None]
+        fin = prov.get("finish") or {}
+        print(f"    {len(chunks)} chunks: {sum(chunks):.1f} s of chunk work (longest {max(chunks):.1f} s); "
+              f"aggregation: summary {fin.get('summary', {}).get('wall_time_s', float('nan')):.1f} s, "
+              f"maps {fin.get('maps', {}).get('wall_time_s', float('nan')):.1f} s", flush=True)
         return wall, peak
     finally:
         for p in procs:

@@ -392,7 +392,7 @@ def _render(run_id: str, rec: dict, payloads: dict, host: str) -> None:
     """The map half: map.png, coverage.png. Call with the ``render`` lock held."""
     from sim_core.environment.build import build_environment
     from sim_core.metrics.coverage import merge_coverage
-    from sim_core.products import save_map_products
+    from sim_core.products import save_map_products, save_summary_products
 
     t, t_epoch = time.perf_counter(), time.time()
     params, merged, partials = _merged_run(run_id, rec, payloads)
@@ -401,6 +401,9 @@ def _render(run_id: str, rec: dict, payloads: dict, host: str) -> None:
         if partials and all(p is not None and "coverage" in p for p in partials) else None
     with _products_dir(run_id) as d:
         save_map_products(merged, d, terrain, coverage)
+        # the GeoJSON tracks need the tracks only: drawn in this half, beside the metrics of the other
+        # (a 10 000-rover run spends about as long on them as on its metrics)
+        save_summary_products(merged, d, products=("tracks",))
     store().finish_part_done(run_id, "maps", {"worker": host, "started_at": t_epoch,
                                               "wall_time_s": time.perf_counter() - t})
 
@@ -450,7 +453,7 @@ def render_maps(self, run_id: str) -> str:
 def aggregate(self, run_id: str) -> str:
     from sim_core.environment.build import build_environment
     from sim_core.metrics import swarm_statistics
-    from sim_core.products import PRODUCT_FILES, save_summary_products
+    from sim_core.products import PRODUCT_FILES, SUMMARY_PRODUCTS, save_summary_products
 
     from . import _sim_adapter as sa
 
@@ -477,8 +480,9 @@ def aggregate(self, run_id: str) -> str:
             _, climate = build_environment(params.environment, params.rover.radius_m)
             partial = sa.merge_partials(partials)
             metrics = sa.mission_metrics(merged, climate, partial)  # once: stats.json and the result share it
-            with _products_dir(run_id) as d:
-                save_summary_products(merged, d, climate=climate, metrics=metrics or None)
+            with _products_dir(run_id) as d:  # tracks.geojson: the map half (_render)
+                save_summary_products(merged, d, climate=climate, metrics=metrics or None,
+                                      products=tuple(k for k in SUMMARY_PRODUCTS if k != "tracks"))
             # enough to reproduce the run exactly: code, data identities, chunking, who ran what
             provenance = {**merged.provenance, "code_commit": sa.code_commit(),
                           "climate_sha256": climate.checksum(), "data_version": sa.data_version(params.environment),

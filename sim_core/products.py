@@ -169,7 +169,7 @@ def save_summary_products(result, out_dir: str | os.PathLike, climate=None, metr
         doc = {"statistics": swarm_statistics(result), "parameters": to_dict(p), "seed": p.seed,
                "wall_time_s": result.wall_time_s, "completed": result.completed,
                "provenance": result.provenance}
-        if metrics is None and p.metrics.enabled:
+        if metrics is None and p.metrics.enabled and ("stats" in paths or "plots" in paths):
             from .metrics.mission import mission_metrics
 
             metrics = mission_metrics(result, climate)

@@ -42,12 +42,15 @@ def test_maps_then_summary(finish_env, api):
     run_id = _run_chunks(api, BODY)
     assert tasks.render_maps.apply(args=(run_id,)).get() == "maps done"
     assert tasks.store().get(run_id)["status"] == "running"  # half done is not done
-    assert {"map.png", "coverage.png"} <= _products(run_id) and not {"stats.json", "trajectories.nc"} & _products(run_id)
+    # the map half also writes the GeoJSON tracks (tracks only, no metrics: it balances the halves)
+    assert {"map.png", "coverage.png", "tracks.geojson"} <= _products(run_id)
+    assert not {"stats.json", "trajectories.nc", "plots.png"} & _products(run_id)
     assert tasks.aggregate.apply(args=(run_id,)).get() == "succeeded"
     rec = tasks.store().get(run_id)
     assert rec["status"] == "succeeded"
     assert set(rec["result"]["provenance"]["finish"]) == {"summary", "maps"}
-    assert {"stats.json", "trajectories.nc", "map.png", "coverage.png", "plots.png"} <= _products(run_id)
+    assert {"stats.json", "trajectories.nc", "tracks.geojson", "map.png", "coverage.png", "plots.png"} \
+        <= _products(run_id)
     stats = json.loads(tasks.artifacts().get(run_key(run_id, "stats.json")))
     assert stats["statistics"] == rec["result"]["statistics"]
 
@@ -56,7 +59,7 @@ def test_lost_render_message_is_rendered_by_the_aggregation(finish_env, api):
     run_id = _run_chunks(api, {**BODY, "seed": 12})
     # render_maps never runs (its message sits in a queue nobody reads)
     assert tasks.aggregate.apply(args=(run_id,)).get() == "succeeded"
-    assert {"trajectories.nc", "map.png", "stats.json", "plots.png"} <= _products(run_id)
+    assert {"trajectories.nc", "tracks.geojson", "map.png", "stats.json", "plots.png"} <= _products(run_id)
     # the late message finds nothing to do
     assert tasks.render_maps.apply(args=(run_id,)).get() == "nothing to do"
 
