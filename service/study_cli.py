@@ -105,14 +105,15 @@ def print_optimization(res: dict, out=None) -> None:
           file=out)
     print("objectives: " + ", ".join(f"{o.get('sense')} {o.get('path')}" for o in objs), file=out)
     for c in opt.get("constraints") or []:
-        print(f"constraint: {c if isinstance(c, str) else json.dumps(c)}", file=out)
+        print(f"constraint: {c if isinstance(c, str) else c.get('text') or json.dumps(c)}", file=out)
     if front:
         factors = list(dict.fromkeys(k for p in front for k in (p.get("factors") or {})))
         head = ["case"] + factors + [f"{o.get('sense', '')[:3]} {o.get('name') or o.get('path')} [95 % interval]"
-                                     for o in objs]
+                                     for o in objs] + ["rovers"]
         rec_i = (opt.get("recommended") or {}).get("index")
         body = [[f"{p['index']}{' *' if p['index'] == rec_i else ''}"]
                 + [_num((p.get("factors") or {}).get(f)) for f in factors] + [_objective_cell(p, o) for o in objs]
+                + [_num(p.get("n_rovers")) + (" (re-evaluated)" if p.get("reevaluated") else "")]
                 for p in front]
         width = [max(len(h), *(len(b[k]) for b in body)) for k, h in enumerate(head)]
         print("Pareto front (* recommended):", file=out)

@@ -73,7 +73,7 @@ def _wait_done(base, sid, timeout=150):
     return _until(done, timeout, f"study {sid} to end")
 
 
-def test_optimisation_on_workers_survives_an_api_sigkill(worker_settings, workers, tmp_path):
+def test_optimisation_on_workers_survives_an_api_sigkill(worker_settings, workers, tmp_path, capsys):
     from sim_core.studies import LocalSimulationModel, parse_spec
     from sim_core.studies.optimize import Optimizer
 
@@ -165,6 +165,61 @@ def test_optimisation_on_workers_survives_an_api_sigkill(worker_settings, worker
         # a front point's case: the parameters it ran (a POST /v1/runs body)
         case = httpx.get(f"{base}/v1/studies/{sid}/cases/{reev[0]}", timeout=30).json()
         assert case["parameters"]["mission"]["n_rovers"] == 24 and case["status"] == "succeeded"
+        # `tumbleweed study` against this API: the front with intervals and the recommendation
+        small = {**SPEC, "name": "cli", "base": {**SPEC["base"], "mission": {"n_rovers": 3, "duration_sols": 2}},
+                 "design": {**SPEC["design"], "budget": {"cases": 4}, "batch": 4, "reevaluate_max": 1,
+                            "reevaluate_rovers": 6}}
+        out_dir = tmp_path / "cli-out"
+        printed = _cli(small, tmp_path, capsys, "--url", base, "--out", str(out_dir))
+        cli_res = json.loads((out_dir / "result.json").read_text())
+        _check_printout(printed, cli_res["optimization"])
+        assert (out_dir / "pareto.png").read_bytes()[:8] == PNG and (out_dir / "convergence.png").exists()
+
+
+def _cli(spec: dict, tmp_path, capsys, *args) -> str:
+    import argparse
+
+    from service import study_cli
+
+    path = tmp_path / f"{spec['name']}.json"
+    path.write_text(json.dumps(spec))
+    parser = argparse.ArgumentParser()
+    study_cli.register(parser.add_subparsers())
+    ns = parser.parse_args(["study", str(path), *args])
+    capsys.readouterr()
+    assert ns.func(ns) == 0
+    text = capsys.readouterr().out
+    print(text)
+    return text
+
+
+def _check_printout(text: str, o: dict) -> None:
+    from service.study_cli import _num
+
+    lines = text.splitlines()
+    head = lines.index("Pareto front (* recommended):")
+    rows = lines[head + 2: head + 2 + len(o["front"])]
+    assert [int(r.split()[0]) for r in rows] == [p["index"] for p in o["front"]]
+    path = "statistics.distance_km.avg"
+    for r, p in zip(rows, o["front"]):
+        lo, hi = p["intervals"][path]
+        assert f"{_num(p['responses'][path])} [{_num(lo)}, {_num(hi)}]" in r, r
+    rec = o["recommended"]
+    star = next(r for r in rows if r.split()[1] == "*")
+    assert int(star.split()[0]) == rec["index"]
+    assert any(x.startswith(f"recommended: case {rec['index']}: rover.radius_m={_num(rec['factors']['rover.radius_m'])}")
+               for x in lines), text
+    assert f"({rec['why']})" in text
+
+
+def test_study_cli_local_prints_the_front(tmp_path, capsys):
+    small = {**SPEC, "name": "cli-local", "base": {**SPEC["base"], "mission": {"n_rovers": 3, "duration_sols": 2}},
+             "design": {**SPEC["design"], "budget": {"cases": 4}, "batch": 2, "reevaluate_max": 1, "reevaluate_rovers": 6}}
+    printed = _cli(small, tmp_path, capsys, "--local", "--out", str(tmp_path / "out"))
+    o = json.loads((tmp_path / "out" / "result.json").read_text())["optimization"]
+    _check_printout(printed, o)
+    assert "optimisation (tpe): 5 evaluations (1 re-evaluations)" in printed or \
+        "optimisation (tpe): 4 evaluations (0 re-evaluations)" in printed, printed
 
 
 def test_identical_candidates_cancel_and_admission(client, worker_settings):

@@ -294,7 +294,7 @@ def optimization_view(spec, spec_dict: dict, block: dict | None, cases: dict[int
             vals.append({"value": resp.get(key), "low": iv[0] if iv else None, "high": iv[1] if len(iv or []) > 1 else None})
         front.append({"index": p["index"], "factors": p.get("factors") or {}, "objectives": vals,
                       "recommended": bool(rec) and rec.get("index") == p["index"],
-                      "n_rovers": (cases.get(p["index"]) or {}).get("n_rovers")})
+                      "n_rovers": p.get("n_rovers") or (cases.get(p["index"]) or {}).get("n_rovers")})
     out["front"] = front
     out["recommended"] = rec
     out["n_feasible"] = len(block.get("feasible") or [])
