@@ -341,14 +341,15 @@ class S3Store(ArtifactStore):
         return obstore.sign(self._s, "GET", key, datetime.timedelta(seconds=expires_s))
 
 
-_cache: dict[tuple[str, float], ArtifactStore] = {}
+_cache: dict[tuple, ArtifactStore] = {}
 _cache_lock = threading.Lock()
 
 
 def open_store(url: str, retry_s: float = 120.0) -> ArtifactStore:
     """The store for ``url`` (``file://`` or ``s3://``), one per process and URL."""
+    key = (url, retry_s, os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL"))
     with _cache_lock:
-        s = _cache.get((url, retry_s))
+        s = _cache.get(key)
         if s is None:
             u = urlparse(url)
             if u.scheme == "file":
@@ -359,5 +360,5 @@ def open_store(url: str, retry_s: float = 120.0) -> ArtifactStore:
                 s = S3Store(url, retry_s=retry_s)
             else:
                 raise ValueError(f"artifacts URL {url!r}: the scheme must be file:// or s3://")
-            _cache[(url, retry_s)] = s
+            _cache[key] = s
         return s
