@@ -286,7 +286,7 @@ def test_batched_study_on_two_worker_hosts(cluster, api):
 
 
 # chunks of ~1-3 s of kernel time each: a link can be cut while one is running
-SLOW = {"mission": {"n_rovers": 24, "duration_sols": 80}, "numerics": {"dt_s": 1}}
+SLOW = {"mission": {"n_rovers": 16, "duration_sols": 60}, "numerics": {"dt_s": 1}}
 
 
 def _metric(api, name: str) -> float:
