@@ -73,17 +73,44 @@ def extract_responses(spec: StudySpec, result: Mapping[str, Any]) -> dict[str, f
 
 
 def response_stderr(spec: StudySpec, result: Mapping[str, Any]) -> dict[str, float]:
-    """Monte Carlo standard error of the responses that are swarm means (``statistics.Q.avg``),
-    from the case's own 95 % interval (half-width / 1.96); other responses have none."""
+    """Monte Carlo standard error of the responses that come with a 95 % interval in the result,
+    half-width / 1.96: a swarm mean ``....Q.avg`` whose mapping holds ``ci95_low`` / ``ci95_high``
+    (``statistics.distance_km.avg``, ``metrics.power.margin_w.avg``...), or a fraction ``....X`` with
+    siblings ``X_ci95_low`` / ``X_ci95_high`` or, for ``..._fraction``, ``..._ci95_low`` / ``..._ci95_high``
+    (Wilson intervals: ``metrics.reachability.targets.0.fraction``,
+    ``metrics.power.negative_margin_fraction``). Other responses (``coverage.union_area_km2``) have none."""
     out = {}
     for r in spec.responses:
-        parts = r.path.split(".")
-        if len(parts) == 3 and parts[0] == "statistics" and parts[2] == "avg":
-            q = (result.get("statistics") or {}).get(parts[1]) or {}
-            lo, hi = q.get("ci95_low"), q.get("ci95_high")
-            if isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and math.isfinite(hi - lo):
-                out[r.name] = (hi - lo) / (2 * 1.96)
+        se = _stderr_at(result, r.path)
+        if se is not None:
+            out[r.name] = se
     return out
+
+
+def _stderr_at(result: Any, path: str) -> float | None:
+    parts = path.split(".")
+    parent: Any = result
+    for part in parts[:-1]:
+        if isinstance(parent, Mapping) and part in parent:
+            parent = parent[part]
+        elif isinstance(parent, (list, tuple)) and part.lstrip("-").isdigit() and -len(parent) <= int(part) < len(parent):
+            parent = parent[int(part)]
+        else:
+            return None
+    if not isinstance(parent, Mapping):
+        return None
+    last = parts[-1]
+    keys = [(f"{last}_ci95_low", f"{last}_ci95_high")]
+    if last == "avg":
+        keys.insert(0, ("ci95_low", "ci95_high"))
+    if last.endswith("_fraction"):
+        keys.append((f"{last[:-len('_fraction')]}_ci95_low", f"{last[:-len('_fraction')]}_ci95_high"))
+    for klo, khi in keys:
+        lo, hi = parent.get(klo), parent.get(khi)
+        if (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and not isinstance(lo, bool)
+                and math.isfinite(hi - lo)):
+            return (hi - lo) / (2 * 1.96)
+    return None
 
 
 def _f(x) -> float | None:

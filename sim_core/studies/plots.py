@@ -4,11 +4,20 @@
   with sigma, else the tornado swing;
 * ``tornado.png``: per response, the low -> high main-effect bars of each factor, largest on top;
 * ``scatter.png``: response (rows) against each factor (columns), failed cases left out.
+
+Optimisation studies (a result with ``optimization``) get :data:`OPTIMIZE_PLOT_FILES` instead:
+
+* ``pareto.png``: objective against objective (each pair; one objective: against the evaluation
+  number), feasible points, infeasible ones, the front highlighted with its 95 % interval bars
+  (re-evaluated numbers) and the recommended design starred;
+* ``convergence.png``: hypervolume (several objectives) or best feasible value (one) by evaluation;
+* ``scatter.png`` as above.
 """
 
 from __future__ import annotations
 
 import functools
+import itertools
 import io
 import os
 from pathlib import Path
@@ -16,9 +25,15 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["write_plots", "PLOT_FILES", "unit_of"]
+__all__ = ["write_plots", "PLOT_FILES", "OPTIMIZE_PLOT_FILES", "plot_files", "unit_of"]
 
 PLOT_FILES = ("sensitivity.png", "tornado.png", "scatter.png")
+OPTIMIZE_PLOT_FILES = ("pareto.png", "convergence.png", "scatter.png")
+
+
+def plot_files(result: Mapping[str, Any]) -> tuple[str, ...]:
+    """The PNGs :func:`write_plots` writes for ``result``."""
+    return OPTIMIZE_PLOT_FILES if result.get("optimization") else PLOT_FILES
 
 
 def _atomic_bytes(path: Path, data: bytes) -> None:
@@ -131,18 +146,107 @@ def _tornado(ax, resp: str, result: Mapping[str, Any]) -> None:
     ax.grid(axis="x", alpha=0.3)
 
 
-def write_plots(result: Mapping[str, Any], out_dir: str | os.PathLike) -> dict[str, Path]:
-    """Write :data:`PLOT_FILES` for an :func:`~sim_core.studies.analysis.analyze` result."""
+def _title(result: Mapping[str, Any]) -> str:
+    spec = result.get("spec") or {}
+    return f"study {spec.get('name') or '(unnamed)'} · {spec.get('design', {}).get('type', '')} · " \
+           f"{result.get('n_succeeded', '?')} of {result.get('n_cases', '?')} cases"
+
+
+def _pareto_panel(ax, o: Mapping[str, Any], kx: int | None, ky: int) -> None:
+    """Objective ky against objective kx (None: against the evaluation number)."""
+    paths = [x["path"] for x in o["objectives"]]
+    names = [x.get("name", x["path"]) for x in o["objectives"]]
+    ev = [e for e in o["evaluations"] if e["status"] == "succeeded" and e["reevaluation_of"] is None]
+
+    def xy(rows, key="responses"):
+        xs = [r["index"] if kx is None else r[key].get(names[kx]) for r in rows]
+        ys = [r[key].get(names[ky]) for r in rows]
+        return xs, ys
+
+    for feas, style in ((True, dict(marker="o", color="#4c72b0", alpha=0.55, label="feasible")),
+                        (False, dict(marker="x", color="#999999", alpha=0.8, label="infeasible"))):
+        rows = [e for e in ev if bool(e["feasible"]) == feas]
+        if rows:
+            x, y = xy(rows)
+            ax.scatter(x, y, s=18, linewidths=1, **style)
+    front = o.get("front") or []
+    if front:
+        fx = [f["index"] if kx is None else f["responses"][names[kx]] for f in front]
+        fy = [f["responses"][names[ky]] for f in front]
+        yerr = np.array([[f["responses"][names[ky]] - f["intervals"][paths[ky]][0],
+                          f["intervals"][paths[ky]][1] - f["responses"][names[ky]]] for f in front]).T
+        xerr = None if kx is None else np.array([[f["responses"][names[kx]] - f["intervals"][paths[kx]][0],
+                                                   f["intervals"][paths[kx]][1] - f["responses"][names[kx]]]
+                                                  for f in front]).T
+        order = np.argsort(fx)
+        if kx is not None:
+            ax.plot(np.array(fx)[order], np.array(fy)[order], "-", color="#c44e52", lw=1, alpha=0.7)
+        ax.errorbar(fx, fy, yerr=yerr, xerr=xerr, fmt="o", color="#c44e52", ms=5, capsize=2, lw=1,
+                    label="front (95 % interval)")
+    rec = o.get("recommended")
+    if rec and rec.get("responses", {}).get(names[ky]) is not None:
+        rx = rec["index"] if kx is None else rec["responses"].get(names[kx])
+        ax.plot([rx], [rec["responses"][names[ky]]], "*", color="#dd8452", ms=15, mec="k",
+                label=f"recommended ({rec['why']})")
+    ax.set_xlabel("evaluation" if kx is None else _short(paths[kx], 40) + f" ({o['objectives'][kx]['sense']})",
+                  fontsize=8)
+    ax.set_ylabel(_short(paths[ky], 30) + f" ({o['objectives'][ky]['sense']})", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+
+
+def write_optimize_plots(result: Mapping[str, Any], out_dir: str | os.PathLike) -> dict[str, Path]:
+    """``pareto.png`` and ``convergence.png`` of an optimisation result (plus the scatter)."""
     from matplotlib.figure import Figure
 
+    out = Path(out_dir)
+    o = result["optimization"]
+    k = len(o["objectives"])
+    pairs = [(None, 0)] if k == 1 else list(itertools.combinations(range(k), 2))
+    fig = Figure(figsize=(6.5 * len(pairs), 5), layout="constrained")
+    for n, (a, b) in enumerate(pairs):
+        _pareto_panel(fig.add_subplot(1, len(pairs), n + 1), o, a, b)
+    fig.suptitle(_title(result) + f" · {o['algorithm']} · {len(o['front'])} on the front", fontsize=10)
+    paths = {"pareto.png": out / "pareto.png"}
+    _save(fig, paths["pareto.png"])
+
+    fig = Figure(figsize=(6.5, 4), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    conv = o.get("convergence") or []
+    key = "best" if k == 1 else "hypervolume"
+    pts = [(c["evaluations"], c[key]) for c in conv if c.get(key) is not None]
+    if pts:
+        x, y = zip(*pts)
+        ax.step(x, y, where="post", color="#4c72b0")
+        ax.plot(x, y, ".", color="#4c72b0", ms=3)
+    ax.set_xlabel("evaluations")
+    if k == 1:
+        p = o["objectives"][0]["path"]
+        ax.set_ylabel(f"best feasible {_short(p, 40)}", fontsize=8)
+    else:
+        ax.set_ylabel(f"hypervolume of the feasible front (reference {o.get('reference_point')})", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.suptitle(_title(result) + " · convergence", fontsize=10)
+    paths["convergence.png"] = out / "convergence.png"
+    _save(fig, paths["convergence.png"])
+    paths.update(_scatter(result, out))
+    return paths
+
+
+def write_plots(result: Mapping[str, Any], out_dir: str | os.PathLike) -> dict[str, Path]:
+    """Write :func:`plot_files` (:data:`PLOT_FILES`, or :data:`OPTIMIZE_PLOT_FILES` for an optimisation)
+    for an :func:`~sim_core.studies.analysis.analyze` result."""
+    from matplotlib.figure import Figure
+
+    if result.get("optimization"):
+        return write_optimize_plots(result, out_dir)
     out = Path(out_dir)
     resps = list(result["summary"])
     names = [f["name"] for f in result["spec"]["factors"]]
     nr, nf = len(resps), len(names)
     paths = {}
-    spec = result.get("spec") or {}
-    title = f"study {spec.get('name') or '(unnamed)'} · {spec.get('design', {}).get('type', '')} · " \
-            f"{result.get('n_succeeded', '?')} of {result.get('n_cases', '?')} cases"
+    title = _title(result)
 
     fig = Figure(figsize=(6.5, max(2.5, 0.5 + (0.45 * nf + 0.8) * nr)), layout="constrained")
     for i, r in enumerate(resps):
@@ -157,7 +261,18 @@ def write_plots(result: Mapping[str, Any], out_dir: str | os.PathLike) -> dict[s
     fig.suptitle(title, fontsize=10)
     paths["tornado.png"] = out / "tornado.png"
     _save(fig, paths["tornado.png"])
+    paths.update(_scatter(result, out))
+    return paths
 
+
+def _scatter(result: Mapping[str, Any], out: Path) -> dict[str, Path]:
+    from matplotlib.figure import Figure
+
+    resps = list(result["summary"])
+    names = [f["name"] for f in result["spec"]["factors"]]
+    nr, nf = len(resps), len(names)
+    title = _title(result)
+    paths = {}
     ncol, nrow = min(nf, 8), min(nr, 8)
     fig = Figure(figsize=(2.8 * ncol + 0.8, 2.4 * nrow + 0.8), layout="constrained")
     rows = [r for r in result["table"] if r["status"] == "succeeded"]

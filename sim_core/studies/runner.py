@@ -112,7 +112,14 @@ def write_outputs(result: Mapping[str, Any], spec: StudySpec, out_dir: str | os.
 
 def run_study(spec: StudySpec, model: Model, out_dir: str | os.PathLike | None = None, *, plots: bool = True,
               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Evaluate every case of ``spec``'s design with ``model`` and analyse; write outputs to ``out_dir``."""
+    """Evaluate every case of ``spec``'s design with ``model`` and analyse; write outputs to ``out_dir``.
+
+    An optimize design goes to :func:`sim_core.studies.optimize.run_optimization` (ask/tell loop; the
+    result carries ``optimization`` besides the usual table)."""
+    if spec.design.type == "optimize":
+        from .optimize import run_optimization
+
+        return run_optimization(spec, model, out_dir, progress, plots=plots)
     design = build_design(spec)
     outcomes = []
     for i, (vals, seed) in enumerate(zip(design.cases, design.seeds)):

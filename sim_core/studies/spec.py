@@ -24,9 +24,11 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 __all__ = ["StudyError", "Factor", "Distribution", "Design", "Response", "StudySpec", "parse_spec", "DESIGNS",
-           "MAX_CASES", "n_cases"]
+           "MAX_CASES", "n_cases", "Objective", "Constraint", "ALGORITHMS"]
 
-DESIGNS = ("full_factorial", "latin_hypercube", "sobol", "morris", "monte_carlo", "list")
+DESIGNS = ("full_factorial", "latin_hypercube", "sobol", "morris", "monte_carlo", "list", "optimize")
+#: optimize: samplers (``auto``: TPE, or NSGA-II for several objectives with a budget above 300 cases)
+ALGORITHMS = ("auto", "tpe", "nsga2", "gp", "random")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "truncnormal", "lognormal", "triangular")
 MAX_CASES = 100_000
 _SPEC_KEYS = {"name", "description", "base", "factors", "design", "responses", "seed", "case_seeds", "analysis",
@@ -200,7 +202,40 @@ class Factor:
                 d["n_levels"] = self.n_levels
         if self.distribution is not None:
             d["distribution"] = self.distribution.to_dict()
+        if self.integer:
+            d["integer"] = True
         return d
+
+
+@dataclass(frozen=True)
+class Objective:
+    """Optimise the response at ``path`` (``maximize`` / ``minimize``); ``reference``: the hypervolume
+    reference point's coordinate in the response's units (None: from the evaluations' worst values)."""
+
+    path: str
+    sense: str = "maximize"
+    reference: float | None = None
+
+    def to_dict(self) -> dict:
+        d: dict[str, Any] = {"path": self.path, "sense": self.sense}
+        if self.reference is not None:
+            d["reference"] = self.reference
+        return d
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """``path op value`` on a response, ``op`` ``<=`` or ``>=`` (value in the response's units)."""
+
+    path: str
+    op: str
+    value: float
+
+    def to_dict(self) -> dict:
+        return {"path": self.path, "op": self.op, "value": self.value}
+
+    def __str__(self) -> str:
+        return f"{self.path} {self.op} {self.value:g}"
 
 
 @dataclass(frozen=True)
@@ -211,6 +246,15 @@ class Design:
     num_levels: int = 4  # morris grid levels
     optimization: str | None = None  # latin_hypercube: None | random-cd | lloyd
     cases: tuple[dict, ...] = ()  # list: explicit {factor: value} cases
+    # optimize (see sim_core.studies.optimize)
+    objectives: tuple[Objective, ...] = ()
+    constraints: tuple[Constraint, ...] = ()
+    budget_cases: int | None = None  # search evaluations (re-evaluations of the front come on top)
+    budget_rover_steps: float | None = None  # summed estimated rover-steps of the search evaluations [-]
+    algorithm: str = "auto"
+    batch: int = 4  # candidates in flight at once
+    reevaluate_rovers: int | None = None  # front re-evaluation swarm size (None: 4 x the base n_rovers)
+    reevaluate_max: int = 10  # at most this many front points re-evaluated
 
     def to_dict(self) -> dict:
         d: dict[str, Any] = {"type": self.type}
@@ -224,6 +268,13 @@ class Design:
             d["optimization"] = self.optimization
         if self.type == "list":
             d["cases"] = [dict(c) for c in self.cases]
+        if self.type == "optimize":
+            d.update(objectives=[o.to_dict() for o in self.objectives],
+                     constraints=[c.to_dict() for c in self.constraints],
+                     budget={k: v for k, v in (("cases", self.budget_cases), ("rover_steps", self.budget_rover_steps))
+                             if v is not None},
+                     algorithm=self.algorithm, batch=self.batch, reevaluate_rovers=self.reevaluate_rovers,
+                     reevaluate_max=self.reevaluate_max)
         return d
 
 
@@ -278,7 +329,7 @@ def _schema_index() -> dict[str, dict]:
 
 
 def _parse_factor(d: Any, where: str, schema: dict[str, dict] | None) -> Factor:
-    d = _keys(d, {"name", "levels", "range", "scale", "n_levels", "distribution"}, where)
+    d = _keys(d, {"name", "levels", "range", "scale", "n_levels", "distribution", "integer"}, where)
     name = d.get("name")
     if not isinstance(name, str) or not name:
         raise StudyError(f"{where}.name", "required: a dotted parameter name, e.g. rover.radius_m")
@@ -291,8 +342,14 @@ def _parse_factor(d: Any, where: str, schema: dict[str, dict] | None) -> Factor:
             if "range" in d or "distribution" in d:
                 raise StudyError(f"{where}.name", f"{name} is a list parameter: give levels (lists), not a range")
         integer = typ == "int"
+        if d.get("integer") and typ not in ("int", "float", "float | None"):
+            raise StudyError(f"{where}.integer", f"{name} is not numeric")
         if (schema[name].get("choices") or typ in ("bool", "str", "str | None")) and ("range" in d or "distribution" in d):
             raise StudyError(f"{where}.name", f"{name} is not numeric: give levels")
+    if "integer" in d:
+        if not isinstance(d["integer"], bool):
+            raise StudyError(f"{where}.integer", "expected true/false")
+        integer = integer or d["integer"]
     given = [k for k in ("levels", "range", "distribution") if k in d]
     if len(given) != 1:
         raise StudyError(where, "give exactly one of levels, range, distribution")
@@ -319,6 +376,8 @@ def _parse_factor(d: Any, where: str, schema: dict[str, dict] | None) -> Factor:
             raise StudyError(f"{where}.range", f"low must be below high, got [{lo:g}, {hi:g}]")
         if scale == "log" and lo <= 0:
             raise StudyError(f"{where}.range", "a log scale needs low > 0")
+        if integer and math.ceil(lo) > math.floor(hi):
+            raise StudyError(f"{where}.range", f"an integer factor needs an integer within [{lo:g}, {hi:g}]")
         rng = (lo, hi)
     else:
         dist = Distribution.parse(d["distribution"], f"{where}.distribution")
@@ -379,9 +438,128 @@ def _factor_problems(f: Factor, entry: dict, where: str) -> list[dict[str, str]]
     return out
 
 
-def _parse_design(d: Any, factors: list[Factor], schema) -> Design:
+_OPTIMIZE_KEYS = {"type", "objectives", "constraints", "budget", "algorithm", "batch", "reevaluate_rovers",
+                  "reevaluate_max"}
+def _response_path(p: Any, where: str) -> str:
+    if not isinstance(p, str) or not p or p.startswith(".") or p.endswith(".") or " " in p:
+        raise StudyError(where, "expected a dotted response path into the run result, e.g. statistics.distance_km.avg")
+    return p
+
+
+def _parse_constraint(c: Any, where: str) -> Constraint:
+    import re
+
+    if isinstance(c, str):
+        m = re.fullmatch(r"\s*(\S+?)\s*(<=|>=)\s*([-+0-9.eE]+)\s*", c)
+        if not m:
+            raise StudyError(where, f"expected 'PATH <= VALUE' or 'PATH >= VALUE', got {c!r}")
+        try:
+            value = float(m.group(3))
+        except ValueError:
+            raise StudyError(where, f"not a number: {m.group(3)!r}") from None
+        c = {"path": m.group(1), "op": m.group(2), "value": value}
+    c = _keys(c, {"path", "op", "value"}, where)
+    path = _response_path(c.get("path"), f"{where}.path")
+    if c.get("op") not in ("<=", ">="):
+        raise StudyError(f"{where}.op", "must be <= or >=")
+    return Constraint(path=path, op=c["op"], value=_num(c.get("value"), f"{where}.value"))
+
+
+def _parse_optimize(d: Mapping[str, Any], factors: list[Factor], base: Mapping) -> Design:
+    """Every problem of an optimize design at once (objectives, constraints, budget, algorithm...)."""
+    probs = _Problems()
+    unknown = sorted(set(d) - _OPTIMIZE_KEYS)
+    for k in unknown:
+        probs.add(f"design.{k}", f"unknown key (allowed: {', '.join(sorted(_OPTIMIZE_KEYS))})")
+    raw_o = d.get("objectives")
+    if isinstance(raw_o, (str, Mapping)):
+        raw_o = [raw_o]
+    objectives: list[Objective] = []
+    if not isinstance(raw_o, Sequence) or not 1 <= len(raw_o) <= 3:
+        probs.add("design.objectives", "list 1 to 3 objectives, e.g. {path: statistics.distance_km.avg, sense: maximize}")
+        raw_o = raw_o if isinstance(raw_o, Sequence) and not isinstance(raw_o, str) else []
+    for i, o in enumerate(raw_o):
+        where = f"design.objectives[{i}]"
+
+        def one(o=o, where=where):
+            if isinstance(o, str):
+                o = {"path": o}
+            o = _keys(o, {"path", "sense", "reference"}, where)
+            path = _response_path(o.get("path"), f"{where}.path")
+            sense = o.get("sense", "maximize")
+            if sense not in ("maximize", "minimize"):
+                raise StudyError(f"{where}.sense", f"must be maximize or minimize; got {sense!r}")
+            ref = o.get("reference")
+            return Objective(path, sense, None if ref is None else _num(ref, f"{where}.reference"))
+        ob = probs.run(one)
+        if ob is not None:
+            objectives.append(ob)
+    if len({o.path for o in objectives}) != len(objectives):
+        probs.add("design.objectives", "an objective is listed twice")
+    raw_c = d.get("constraints") or []
+    if isinstance(raw_c, (str, Mapping)):
+        raw_c = [raw_c]
+    constraints: list[Constraint] = []
+    if not isinstance(raw_c, Sequence):
+        probs.add("design.constraints", "expected a list such as ['metrics.power.negative_margin_fraction <= 0.05']")
+        raw_c = []
+    for i, c in enumerate(raw_c):
+        con = probs.run(_parse_constraint, c, f"design.constraints[{i}]")
+        if con is not None:
+            constraints.append(con)
+    budget = d.get("budget")
+    bc = brs = None
+    if not isinstance(budget, Mapping) or not ({"cases", "rover_steps"} & set(budget)):
+        probs.add("design.budget", "give cases and/or rover_steps, e.g. {cases: 60}")
+    else:
+        for k in sorted(set(budget) - {"cases", "rover_steps"}):
+            probs.add(f"design.budget.{k}", "unknown key (allowed: cases, rover_steps)")
+        if "cases" in budget:
+            bc = budget["cases"]
+            if isinstance(bc, bool) or not isinstance(bc, int) or not 1 <= bc <= MAX_CASES:
+                probs.add("design.budget.cases", f"must be an integer in [1, {MAX_CASES}]")
+                bc = None
+        if "rover_steps" in budget:
+            brs = budget["rover_steps"]
+            if isinstance(brs, bool) or not isinstance(brs, (int, float)) or not math.isfinite(brs) or brs <= 0:
+                probs.add("design.budget.rover_steps", "must be a positive number of rover-steps")
+                brs = None
+            else:
+                brs = float(brs)
+    algorithm = d.get("algorithm", "auto")
+    if algorithm not in ALGORITHMS:
+        probs.add("design.algorithm", f"must be one of {', '.join(ALGORITHMS)}; got {algorithm!r}")
+    elif algorithm == "gp":
+        import importlib.util
+
+        if importlib.util.find_spec("torch") is None:
+            probs.add("design.algorithm", "gp (Optuna's GPSampler) needs PyTorch, which is not installed here; "
+                                          "use tpe, nsga2, random or auto")
+    batch = d.get("batch", 4)
+    if isinstance(batch, bool) or not isinstance(batch, int) or not 1 <= batch <= 1000:
+        probs.add("design.batch", "must be an integer in [1, 1000]")
+    rr = d.get("reevaluate_rovers")
+    if rr is not None and (isinstance(rr, bool) or not isinstance(rr, int) or not 1 <= rr <= 10_000_000):
+        probs.add("design.reevaluate_rovers", "must be null or an integer in [1, 10000000]")
+    rmax = d.get("reevaluate_max", 10)
+    if isinstance(rmax, bool) or not isinstance(rmax, int) or not 0 <= rmax <= 1000:
+        probs.add("design.reevaluate_max", "must be an integer in [0, 1000]")
+    for i, f in enumerate(factors):
+        if f.distribution is not None:
+            probs.add(f"factors[{i}].distribution", "an optimize design searches a range or levels, not a distribution")
+        elif f.n_levels is not None:
+            probs.add(f"factors[{i}].n_levels", "an optimize design searches the whole range (no n_levels)")
+    probs.raise_if_any()
+    return Design(type="optimize", objectives=tuple(objectives), constraints=tuple(constraints), budget_cases=bc,
+                  budget_rover_steps=brs, algorithm=algorithm, batch=batch, reevaluate_rovers=rr,
+                  reevaluate_max=rmax)
+
+
+def _parse_design(d: Any, factors: list[Factor], schema, base: Mapping | None = None) -> Design:
     if isinstance(d, str):
         d = {"type": d}
+    if isinstance(d, Mapping) and d.get("type") == "optimize":
+        return _parse_optimize(d, factors, base or {})
     d = _keys(d, {"type", "samples", "second_order", "num_levels", "optimization", "cases"}, "design")
     kind = d.get("type")
     if kind not in DESIGNS:
@@ -517,7 +695,9 @@ def parse_spec(d: Mapping[str, Any], *, validate_parameters: bool = True) -> Stu
             probs.items += found
             ok = ok and not found
         factors.append(f)
-    design = probs.run(_parse_design, d.get("design", {"type": "full_factorial"}), factors if ok else [], schema)
+    raw_design = d.get("design", {"type": "full_factorial"})
+    optimize = isinstance(raw_design, Mapping) and raw_design.get("type") == "optimize"
+    design = probs.run(_parse_design, raw_design, factors if ok or optimize else [], schema, base)
     if design is not None and design.type == "list":
         if not factors and ok:  # factors implied by the cases (levels = the values seen)
             names: list[str] = []
@@ -536,7 +716,19 @@ def parse_spec(d: Mapping[str, Any], *, validate_parameters: bool = True) -> Stu
     if design is not None and design.type == "full_factorial":
         for i, f in enumerate(factors):
             probs.run(f.factorial_levels, f"factors[{i}]")  # raises for a distribution or a range without n_levels
-    responses = probs.run(_parse_responses, d.get("responses"), default=[])
+    if optimize and not d.get("responses"):
+        responses = []  # optimize: the objectives' and constraints' paths are the responses
+    else:
+        responses = probs.run(_parse_responses, d.get("responses"), default=[])
+    if optimize and design is not None:
+        have = {r.path for r in responses}
+        for p in [o.path for o in design.objectives] + [c.path for c in design.constraints]:
+            if p not in have:
+                responses.append(Response(name=p, path=p))
+                have.add(p)
+        if len({r.name for r in responses}) != len(responses):
+            probs.add("responses", "response names must be unique (objective and constraint paths are "
+                                   "responses named by their path)")
     seed = d.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
         probs.add("seed", "must be a non-negative integer")
@@ -584,6 +776,10 @@ def n_cases(spec: StudySpec) -> int:
         return d.samples * (k + 1)
     if d.type == "list":
         return len(d.cases)
+    if d.type == "optimize":  # an upper bound: the search budget plus the front re-evaluations
+        from .optimize import max_evaluations
+
+        return max_evaluations(spec)
     return d.samples
 
 
