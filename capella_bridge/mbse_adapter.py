@@ -647,17 +647,9 @@ def _study_progress(progress):
 
 
 def _code_commit():
-    env = os.environ.get("TUMBLEWEED_COMMIT")
-    if env:
-        return env
-    import subprocess
+    from sim_core.provenance import code_commit
 
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=os.path.dirname(os.path.abspath(__file__)))
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    return code_commit()
 
 
 def _study_errors(exc_errors, objs, cons, facs, origin):

@@ -64,21 +64,11 @@ def data_version(env: Environment | dict) -> str:
     return _data_version(json.dumps(d, sort_keys=True))
 
 
-@functools.lru_cache(maxsize=1)
 def code_commit() -> str:
-    """Commit of the running code: $TUMBLEWEED_COMMIT (set in images) or ``git rev-parse``."""
-    import os
-    import subprocess
+    """Commit of the running code (:func:`sim_core.provenance.code_commit`)."""
+    from sim_core.provenance import code_commit as _commit
 
-    env = os.environ.get("TUMBLEWEED_COMMIT")
-    if env:
-        return env
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=os.path.dirname(os.path.abspath(__file__)))
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    return _commit()
 
 
 def dedup_key(canonical_params: dict[str, Any], data_ver: str) -> str:

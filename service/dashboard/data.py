@@ -18,11 +18,8 @@ import functools
 import hashlib
 import json
 import math
-import os
-import subprocess
 import time
 from datetime import datetime, timezone
-from pathlib import Path
 from typing import Any
 
 from ..models import TERMINAL
@@ -411,18 +408,12 @@ def list_rows(st: RunStore, *, owner: str | None = None, label: str | None = Non
 
 # ---------------------------------------------------------------- provenance
 
-@functools.lru_cache(maxsize=1)
 def server_commit() -> str | None:
-    """Commit of the code the API process runs (``TUMBLEWEED_COMMIT``, else ``git rev-parse``)."""
-    env = os.environ.get("TUMBLEWEED_COMMIT")
-    if env:
-        return env
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parents[2], capture_output=True,
-                             text=True, timeout=2)
-        return out.stdout.strip() or None if out.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError):
-        return None
+    """Commit of the code the API process runs (``TUMBLEWEED_COMMIT``, else ``git rev-parse``), or None."""
+    from sim_core.provenance import code_commit
+
+    c = code_commit()
+    return None if c == "unknown" else c
 
 
 def _chunk_meta(st: RunStore, run_id: str) -> dict[int, dict]:
