@@ -965,6 +965,31 @@ def _finish_optimize(ss: StudyStore, study_id: str, spec: StudySpec, opt, cases:
     return "done"
 
 
+def cached_run_case(spec: StudySpec, params: dict) -> dict | None:
+    """The run cache: a succeeded run of ``POST /v1/runs`` with these very parameters (same dedup key:
+    canonical parameters, code and data version; a study case run in full, or a hand-made run)
+    answers the candidate, ``deduplicated`` with its ``run_id``; None when there is none."""
+    from . import _sim_adapter as sa
+    from .tasks import store
+
+    try:
+        from .models import RunRequest
+
+        raw = RunRequest.model_validate(params).model_dump(mode="json")  # what POST /v1/runs canonicalises
+        raw.pop("labels", None)
+        p, canon = sa.canonical(raw)
+        run_id = store().find_dedup(sa.dedup_key(canon, sa.data_version(p.environment)))
+        run = store().get(run_id) if run_id else None
+        if run is None or run.get("status") != "succeeded" or not run.get("result"):
+            return None
+        return {"status": "succeeded", "run_id": run_id, "deduplicated": True, "error": None,
+                "responses": extract_responses(spec, run["result"]), "stderr": response_stderr(spec, run["result"]),
+                "n_rovers": (run.get("params") or {}).get("mission", {}).get("n_rovers"),
+                **({"precision": run["result"]["precision"]} if run["result"].get("precision") else {})}
+    except Exception:  # noqa: BLE001 - no usable cached run (a missing response, an invalid case): simulate
+        return None
+
+
 def optimize_cases(ss: StudyStore, study_id: str, rec: dict, start: int, stop: int, worker: str | None) -> str:
     """Candidates ``start <= i < stop`` in this worker (each as recorded when it was asked), then the
     next step of the optimiser if the study lock is free (else the driver tick takes it)."""
@@ -976,11 +1001,16 @@ def optimize_cases(ss: StudyStore, study_id: str, rec: dict, start: int, stop: i
             continue  # ended already (a redelivered task) or served by its twin
         if ss.status(study_id) in STUDY_TERMINAL:
             return "canceled"
-        out = run_case(spec, c["params"], settings.max_rover_sols)
+        cached = cached_run_case(spec, c["params"])
+        out = cached or run_case(spec, c["params"], settings.max_rover_sols)
         if ss.status(study_id) in STUDY_TERMINAL:
             return "canceled"
-        c.update({k: v for k, v in out.items() if k not in ("run_id", "deduplicated")})
-        c.update(worker=worker, ended_at=time.time())
+        if cached:
+            c.update(cached)
+        else:
+            c.update({k: v for k, v in out.items() if k not in ("run_id", "deduplicated")})
+            c["worker"] = worker
+        c["ended_at"] = time.time()
         ss.set_case(study_id, i, c)
         ss.drop_inflight(study_id, i)
     ss.update(study_id, last_tick_at=repr(time.time()))

@@ -253,6 +253,25 @@ def test_identical_candidates_cancel_and_admission(client, worker_settings):
     assert res["optimization"]["recommended"]["why"] == "best feasible"
     assert res["optimization"]["recommended"]["factors"] == {"rover.radius_m": 4.0}  # bigger rolls farther
 
+    # the run cache across studies: a case run in full answers an identical candidate of a later study
+    k = next(i for i, c in cases.items() if c["factors"] == {"rover.radius_m": 4.0})
+    run = client.post(f"/v1/studies/{sid}/cases/{k}/run")
+    assert run.status_code == 202, run.text
+    run_id = run.json()["id"]
+    _until(lambda: client.get(f"/v1/runs/{run_id}").json()["status"] == "succeeded", 90, "the case run in full")
+    again = {**twins, "name": "twins-again", "factors": [{"name": "rover.radius_m", "levels": [4.0]}],
+             "design": {**twins["design"], "budget": {"cases": 2}}}
+    r = client.post("/v1/studies", json=again)
+    assert r.status_code == 202, r.text
+    sid2 = r.json()["id"]
+    st = _until(lambda: (lambda s: s if s["status"] not in ("running", "queued") else None)(
+        client.get(f"/v1/studies/{sid2}").json()), 90, "twins-again study")
+    assert st["status"] == "succeeded" and st["progress"]["cases_cached"] == 2, st
+    c0, c1 = ss.case(sid2, 0), ss.case(sid2, 1)
+    assert c0["run_id"] == run_id and c0["deduplicated"] and "worker" not in c0
+    assert c0["responses"] == cases[k]["responses"]  # the full run's numbers are the batched case's, bit for bit
+    assert c1["duplicate_of"] == 0 and c1["responses"] == c0["responses"]
+
     # cancel: at once, and nothing is asked or recorded afterwards
     slow = {**SPEC, "name": "to-cancel", "base": {**SPEC["base"], "mission": {"n_rovers": 6, "duration_sols": 8}},
             "design": {**SPEC["design"], "budget": {"cases": 40}}}
