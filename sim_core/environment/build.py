@@ -6,6 +6,7 @@ import functools
 import os
 
 from ..params import Environment
+from .cache import cached_climate
 from .climate import REFERENCE_HEIGHT_M, at_height, reference_climate, uniform_climate
 from .grid import ClimateGrid
 from .mcd import read_mcd
@@ -22,7 +23,18 @@ def _terrain(terrain_spec: str) -> TerrainGrid:
 @functools.lru_cache(maxsize=2)
 def _reference(terrain_spec: str, variant: str) -> tuple[TerrainGrid, ClimateGrid]:
     terrain = _terrain(terrain_spec)
-    return terrain, reference_climate(terrain, variant=variant, height_m=REFERENCE_HEIGHT_M)
+
+    def build():
+        return reference_climate(terrain, variant=variant, height_m=REFERENCE_HEIGHT_M)
+
+    if not terrain.sha256:  # nothing identifies the terrain's data: no key, no cache
+        return terrain, build()
+    # ~2 s to build, ~0.3 s to read back verified (sim_core.environment.cache)
+    return terrain, cached_climate(build, builder="reference_climate", variant=variant,
+                                   height_m=float(REFERENCE_HEIGHT_M).hex(), terrain_sha256=terrain.sha256,
+                                   terrain_shape=list(terrain.height_m.shape), terrain_dtype=terrain.height_m.dtype.str,
+                                   terrain_geometry=[float(x).hex() for x in (terrain.lat0_deg, terrain.dlat_deg,
+                                                                              terrain.lon0_deg, terrain.dlon_deg)])
 
 
 @functools.lru_cache(maxsize=64)
