@@ -31,12 +31,20 @@ EXPECTED_CASES = {
 }
 
 
+#: the optimisation examples (design type optimize): file -> (search budget, factors)
+OPTIMIZE_EXAMPLES = {"optimize_sizing": (24, ["rover.radius_m", "rover.mass_kg", "mission.n_rovers"]),
+                     "optimize_landing": (24, ["mission.spawn.lat_deg", "mission.spawn.lon_deg"])}
+
+
 def test_one_example_per_design_type():
-    assert sorted(p.stem for p in EXAMPLES.glob("*.yaml")) == sorted(DESIGNS) == sorted(EXPECTED_CASES)
+    stems = sorted(p.stem for p in EXAMPLES.glob("*.yaml"))
+    assert sorted(set(stems) - set(OPTIMIZE_EXAMPLES)) == sorted(set(DESIGNS) - {"optimize"}) == sorted(EXPECTED_CASES)
+    assert set(OPTIMIZE_EXAMPLES) <= set(stems)
     for p in EXAMPLES.glob("*.yaml"):
         text = p.read_text()
         assert text.startswith("#") and f"tumbleweed study examples/studies/{p.name} --local" in text, p.name
-        assert yaml.safe_load(text)["design"]["type"] == p.stem  # the file is named after its design
+        kind = "optimize" if p.stem in OPTIMIZE_EXAMPLES else p.stem
+        assert yaml.safe_load(text)["design"]["type"] == kind  # the file is named after its design
 
 
 @pytest.fixture(scope="module")
@@ -112,3 +120,38 @@ def test_documented_local_command(tmp_path):
         rows = list(csv.DictReader(fh))
     assert len(rows) == 6 and {r["status"] for r in rows} == {"succeeded"}
     assert (out / "result.json").is_file()
+
+
+@pytest.mark.parametrize("name", sorted(OPTIMIZE_EXAMPLES))
+def test_optimize_example_runs_as_written(tmp_path, name):
+    """Each optimisation example through the documented command: every search evaluation succeeds, the
+    front is reported with intervals, its points re-evaluated, a recommendation made, the plots written."""
+    import json
+
+    budget, factors = OPTIMIZE_EXAMPLES[name]
+    out = tmp_path / name
+    proc = subprocess.run([sys.executable, "-m", "sim_core.cli", "study", str(EXAMPLES / f"{name}.yaml"),
+                           "--local", "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads((out / "result.json").read_text())
+    o = res["optimization"]
+    raw = yaml.safe_load((EXAMPLES / f"{name}.yaml").read_text())
+    assert o["budget"]["used_cases"] == budget and o["budget"]["search_exhausted"] and o["done"]
+    search = [e for e in o["evaluations"] if e["reevaluation_of"] is None]
+    assert len(search) == budget and all(e["status"] == "succeeded" for e in search)
+    assert all(set(e["factors"]) == set(factors) for e in o["evaluations"])
+    assert o["front"] and o["budget"]["reevaluations"] >= 1 and any(f["reevaluated"] for f in o["front"])
+    for f in o["front"]:
+        for obj in raw["design"]["objectives"]:
+            lo, hi = f["intervals"][obj["path"]]
+            assert lo <= f["responses"][obj["path"]] <= hi
+    assert o["recommended"]["why"] == "knee of the front" and o["recommended"]["reevaluated"]
+    # swarm-extensive responses (coverage area): re-evaluated by replicates at the same swarm size
+    assert o["budget"]["reevaluation"] == "replicates"
+    reev = [e for e in o["evaluations"] if e["reevaluation_of"] is not None]
+    assert all(e["n_rovers"] == o["evaluations"][e["reevaluation_of"]]["n_rovers"] for e in reev)
+    assert len({e["seed"] for e in reev}) >= 2 and all(e["seed"] != search[0]["seed"] for e in reev)
+    with open(out / "table.csv") as fh:
+        assert len(list(csv.DictReader(fh))) == len(o["evaluations"])
+    for png in ("pareto.png", "convergence.png", "scatter.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -31,14 +31,18 @@ feasible evaluations no other feasible one dominates in that sense. A constraint
 its mean satisfies it and ``surely_feasible`` when its whole interval does. When the search budget
 is spent, the front's points (at most ``reevaluate_max``) are re-evaluated with ``reevaluate_rovers``
 rovers (default 4 x the base's; ``mission.precision`` off) and the front is recomputed with those
-numbers (new front points are re-evaluated in turn, within the cap). If ``mission.n_rovers`` is
-itself a factor, the re-evaluation is an independent replicate (seed + 1) at the same swarm size and
-the reported numbers are the mean of the two, with stderr sqrt(s1^2 + s2^2) / 2, or |a - b| / 2 where
+numbers (new front points are re-evaluated in turn, within the cap). That is right for per-rover
+responses (a swarm mean or a fraction of rovers: every objective and constraint came with a Monte
+Carlo interval in the search). A swarm-extensive response (a coverage area, a total distance) grows
+with the swarm, and ``mission.n_rovers`` may be a factor: then the re-evaluation is ``m - 1``
+independent replicates at the candidate's own swarm size (seeds common + 1 ... common + m - 1,
+m = round(reevaluate_rovers / base n_rovers), at least 2) and the reported numbers are the mean of the
+m evaluations, with stderr sqrt(sum s_j^2) / m, or the replicates' standard deviation / sqrt(m) where
 the result gives no stderr.
 
-**Recommendation.** One objective: the best feasible mean on the (re-evaluated) front ("best
-feasible"); several: the front point closest to the ideal point once each objective is scaled to
-the front's range ("knee of the front"); no feasible point: the smallest total constraint
+**Recommendation.** Among the front's re-evaluated points (all front points if none was): one
+objective, the best feasible mean ("best feasible"); several, the point closest to the ideal point
+once each objective is scaled to those points' range ("knee of the front"); no feasible point: the smallest total constraint
 violation ("least infeasible"; each constraint's excess relative to |value|, absolute where the
 value is 0).
 
@@ -161,8 +165,14 @@ def _reeval_rovers(spec: StudySpec) -> int:
     return int(spec.design.reevaluate_rovers or 4 * _base_n_rovers(spec))
 
 
+def _replicates(spec: StudySpec) -> int:
+    """m: evaluations per front point when re-evaluating by replicates (the original included)."""
+    return max(2, round(_reeval_rovers(spec) / _base_n_rovers(spec)))
+
+
 def max_evaluations(spec: StudySpec) -> int:
-    """Upper bound on the evaluations of an optimize spec: search budget + ``reevaluate_max``."""
+    """Upper bound on the evaluations of an optimize spec: search budget + ``reevaluate_max`` x (m - 1)
+    re-evaluations (one each when they add rovers; m - 1 replicates otherwise)."""
     from .spec import MAX_CASES
 
     d = spec.design
@@ -171,7 +181,7 @@ def max_evaluations(spec: StudySpec) -> int:
         costs = _corner_costs(spec)
         by_cost = int(d.budget_rover_steps // min(costs)) if costs and min(costs) > 0 else MAX_CASES
         n = by_cost if n is None else min(n, by_cost)
-    return int(min(n if n is not None else MAX_CASES, MAX_CASES)) + d.reevaluate_max
+    return int(min(n if n is not None else MAX_CASES, MAX_CASES)) + d.reevaluate_max * (_replicates(spec) - 1)
 
 
 def cost_bound(spec: StudySpec) -> dict[str, float | int | None]:
@@ -185,8 +195,10 @@ def cost_bound(spec: StudySpec) -> dict[str, float | int | None]:
     search = d.budget_rover_steps if d.budget_rover_steps is not None else d.budget_cases * max(costs)
     if d.budget_rover_steps is not None and d.budget_cases is not None:
         search = min(search, d.budget_cases * max(costs))
-    re_costs = _corner_costs(spec, None if _rovers_is_factor(spec) else _reeval_rovers(spec))
-    return {"cases": max_evaluations(spec), "rover_steps": float(search + d.reevaluate_max * max(re_costs or [0.0]))}
+    more_rovers = max(_corner_costs(spec, _reeval_rovers(spec)) or [0.0]) if not _rovers_is_factor(spec) else 0.0
+    replicates = (_replicates(spec) - 1) * max(costs)
+    return {"cases": max_evaluations(spec),
+            "rover_steps": float(search + d.reevaluate_max * max(more_rovers, replicates))}
 
 
 # --------------------------------------------------------------------------- Pareto / hypervolume
@@ -301,7 +313,7 @@ class Optimizer:
         self.common_seed = _common_seed(spec)
         self.base_rovers = _base_n_rovers(spec)
         self.reeval_rovers = _reeval_rovers(spec)
-        self.replicate = _rovers_is_factor(spec)  # re-evaluation: a second seed, not more rovers
+        self.n_replicates = _replicates(spec)
         budget = d.budget_cases or 10**9
         self.population = max(10, min(50, budget // 100))  # small populations, more generations: measured on ZDT1/2
         self._dists = {}
@@ -330,6 +342,7 @@ class Optimizer:
         self._next = 0  # next index to hand out
         self._nsga2_memo: dict = {}
         self._re_of: dict[int, list[dict]] = {}  # search index -> its re-evaluation records
+        self._rep_cache: tuple[int, bool] = (-1, True)
 
     # ------------------------------------------------------------------ sampling
     def _constraints_func(self, trial) -> list[float]:
@@ -380,8 +393,22 @@ class Optimizer:
                 out[f.name] = int(v) if f.integer else float(v)
         return out
 
-    def _candidate(self, index: int, factors: dict, reevaluation_of: int | None = None) -> Candidate:
-        seed = self.common_seed + (1 if reevaluation_of is not None and self.replicate else 0)
+    @property
+    def replicate(self) -> bool:
+        """Re-evaluation by replicates at the same swarm size (True) or with more rovers (False): more
+        rovers only when n_rovers is no factor and every objective and constraint is a per-rover
+        response (it had a Monte Carlo interval in every succeeded search evaluation)."""
+        if _rovers_is_factor(self.spec):
+            return True
+        ok = self._succeeded()
+        if self._rep_cache[0] != len(ok):  # only changes while the search is still being told
+            paths = [o.path for o in self.objectives] + [c.path for c in self.constraints]
+            self._rep_cache = (len(ok), not ok or not all(self._lookup(self._evals[i]["stderr"], p) is not None
+                                                          for i in ok for p in paths))
+        return self._rep_cache[1]
+
+    def _candidate(self, index: int, factors: dict, reevaluation_of: int | None = None, replicate: int = 0) -> Candidate:
+        seed = self.common_seed + (replicate if reevaluation_of is not None and self.replicate else 0)
         params = case_parameters(self.spec, factors, seed)
         if reevaluation_of is not None and not self.replicate:
             set_dotted(params, "mission.n_rovers", self.reeval_rovers)
@@ -454,7 +481,8 @@ class Optimizer:
         todo = self._reevaluations_needed()
         if not todo:
             return None
-        cand = self._candidate(self._next, dict(self._evals[todo[0]]["cand"].factors), reevaluation_of=todo[0])
+        i, j = todo[0]
+        cand = self._candidate(self._next, dict(self._evals[i]["cand"].factors), reevaluation_of=i, replicate=j)
         self._add(cand)
         return cand
 
@@ -517,7 +545,8 @@ class Optimizer:
             i = int(r["index"])
             factors = {k: _jsonable(v) for k, v in r["factors"].items()}
             re_of = r.get("reevaluation_of")
-            cand = opt._candidate(i, factors, None if re_of is None else int(re_of))
+            j = len(opt._re_of.get(int(re_of), ())) + 1 if re_of is not None else 0  # replicate number: by order
+            cand = opt._candidate(i, factors, None if re_of is None else int(re_of), j)
             opt._add(cand)
             told = r.get("responses") is not None or bool(r.get("failed"))
             if re_of is not None:
@@ -570,23 +599,26 @@ class Optimizer:
     # ------------------------------------------------------------------ analysis
     def _numbers(self, i: int) -> tuple[dict, dict, bool]:
         """(responses, stderr, reevaluated) reported for search evaluation ``i``: its re-evaluation's
-        numbers (more rovers) or the mean of the original and the replicate (n_rovers a factor)."""
+        numbers (more rovers) or the mean over the original and its replicates."""
         e = self._evals[i]
         re = [x for x in self._re_of.get(i, ()) if x["told"] and not x["failed"]]
         if not re:
             return dict(e["responses"] or {}), dict(e["stderr"] or {}), False
-        r = re[-1]
         if not self.replicate:
-            return dict(r["responses"]), dict(r["stderr"]), True
+            return dict(re[-1]["responses"]), dict(re[-1]["stderr"]), True
+        runs = [e] + re
         resp, se = {}, {}
-        for k, a in (e["responses"] or {}).items():
-            b = r["responses"].get(k)
-            if a is None or b is None:
-                resp[k] = a if b is None else b
+        for k in e["responses"] or {}:
+            vals = [r["responses"].get(k) for r in runs if r["responses"].get(k) is not None]
+            if not vals:
                 continue
-            resp[k] = 0.5 * (a + b)
-            s1, s2 = (e["stderr"] or {}).get(k), r["stderr"].get(k)
-            se[k] = math.sqrt(s1 * s1 + s2 * s2) / 2 if s1 is not None and s2 is not None else abs(a - b) / 2
+            m = len(vals)
+            resp[k] = float(np.mean(vals))
+            ss = [r["stderr"].get(k) for r in runs if r["responses"].get(k) is not None]
+            if all(x is not None for x in ss):
+                se[k] = math.sqrt(sum(x * x for x in ss)) / m
+            elif m > 1:
+                se[k] = float(np.std(vals, ddof=1) / math.sqrt(m))
         return resp, se, True
 
     def _oriented(self, resp: dict, se: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -630,20 +662,24 @@ class Optimizer:
         ys, ss = zip(*(self._oriented(*self._numbers(i)[:2]) for i in ids))
         return [ids[k] for k in noisy_front(np.array(ys), np.array(ss))]
 
-    def _reevaluations_needed(self) -> list[int]:
+    def _reevaluations_needed(self) -> list[tuple[int, int]]:
+        """(search index, replicate number) still to ask: the front's points, at most ``reevaluate_max``
+        of them, one re-evaluation each with more rovers or m - 1 replicates."""
         d = self.spec.design
-        done = {e["cand"].reevaluation_of for e in self._evals.values() if e["cand"].reevaluation_of is not None}
-        left = d.reevaluate_max - len(done)
-        if left <= 0:
-            return []
-        front = [i for i in self._front_indices() if i not in done]
+        per_point = self.n_replicates - 1 if self.replicate else 1
+        started = [i for i in self._re_of]
+        todo = [(i, j) for i in started for j in range(len(self._re_of[i]) + 1, per_point + 1)]
+        left = d.reevaluate_max - len(started)
+        if left <= 0 or any(not x["told"] for i in started for x in self._re_of[i]):
+            return todo  # new front points only once the started ones are in
+        front = [i for i in self._front_indices() if i not in self._re_of]
         if not front:
-            return []
+            return todo
         # the mean-Pareto (classic) front first: those matter most when the cap cuts the list
         ys = np.array([self._oriented(*self._numbers(i)[:2])[0] for i in front])
         classic = {front[k] for k in _pareto(ys)}
         front.sort(key=lambda i: (i not in classic, i))
-        return front[:left]
+        return todo + [(i, j) for i in front[:left] for j in range(1, per_point + 1)]
 
     def done(self) -> bool:
         """Search budget spent, nothing in flight and the front re-evaluated."""
@@ -672,11 +708,11 @@ class Optimizer:
         for o in self.objectives + self.constraints:
             v, s = self._lookup(resp, o.path), self._lookup(se, o.path) or 0.0
             iv[o.path] = None if v is None else [v - Z95 * s, v + Z95 * s]
-        n_rovers = c.n_rovers
+        n_rovers, evaluations = c.n_rovers, 1 + len([x for x in self._re_of.get(i, ()) if x["told"] and not x["failed"]])
         if reev and not self.replicate:
-            n_rovers = self.reeval_rovers
+            n_rovers, evaluations = self.reeval_rovers, 1
         return {"index": i, "factors": c.factors, "responses": resp, "stderr": se, "intervals": iv,
-                "reevaluated": reev, "n_rovers": n_rovers, **{k: v for k, v in self._feasibility(resp, se).items()
+                "reevaluated": reev, "n_rovers": n_rovers, "evaluations": evaluations, **{k: v for k, v in self._feasibility(resp, se).items()
                                                               if k != "constraints"}}
 
     def result(self) -> dict:
@@ -701,14 +737,16 @@ class Optimizer:
         front.sort(key=lambda f: [self._oriented(f["responses"], {})[0][k] for k in range(len(self.objectives))])
         recommended = None
         if front:
-            ys = np.array([self._oriented(f["responses"], {})[0] for f in front])
+            # among the re-evaluated points when there are any: their numbers are the ones to trust
+            pool = [f for f in front if f["reevaluated"]] or front
+            ys = np.array([self._oriented(f["responses"], {})[0] for f in pool])
             if len(self.objectives) == 1:
                 k, why = int(np.argmin(ys[:, 0])), "best feasible"
             else:
                 span = ys.max(axis=0) - ys.min(axis=0)
                 z = (ys - ys.min(axis=0)) / np.where(span > 0, span, 1.0)
                 k, why = int(np.argmin(np.sqrt((z ** 2).sum(axis=1)))), "knee of the front"
-            recommended = {**front[k], "why": why}
+            recommended = {**pool[k], "why": why}
         elif succ:
             viol = [(self._feasibility(*self._numbers(i)[:2])["violation"], i) for i in succ]
             recommended = {**self._entry(min(viol)[1]), "why": "least infeasible"}
@@ -736,7 +774,9 @@ class Optimizer:
                   "asked_cases": self._n_search(),
                   "used_rover_steps": self._committed_rover_steps(),
                   "reevaluations": len(re_ev), "reevaluation_rover_steps": float(sum(e["rover_steps"] or 0 for e in re_ev)),
-                  "reevaluate_rovers": None if self.replicate else self.reeval_rovers,
+                  "reevaluate_rovers": self.reeval_rovers,
+                  "reevaluation": "replicates" if self.replicate else "more rovers",
+                  "replicates": self.n_replicates if self.replicate else None,
                   "reevaluate_max": d.reevaluate_max, "search_exhausted": self.search_exhausted()}
         return {"objectives": [{**o.to_dict(), "name": self._name.get(o.path, o.path)} for o in self.objectives],
                 "constraints": [{**c.to_dict(), "text": str(c)} for c in self.constraints],

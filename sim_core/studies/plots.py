@@ -9,7 +9,8 @@ Optimisation studies (a result with ``optimization``) get :data:`OPTIMIZE_PLOT_F
 
 * ``pareto.png``: objective against objective (each pair; one objective: against the evaluation
   number), feasible points, infeasible ones, the front highlighted with its 95 % interval bars
-  (re-evaluated numbers) and the recommended design starred;
+  (re-evaluated numbers, a dotted line from where the first evaluation had put the point) and the
+  recommended design starred;
 * ``convergence.png``: hypervolume (several objectives) or best feasible value (one) by evaluation;
 * ``scatter.png`` as above.
 """
@@ -178,6 +179,14 @@ def _pareto_panel(ax, o: Mapping[str, Any], kx: int | None, ky: int) -> None:
         xerr = None if kx is None else np.array([[f["responses"][names[kx]] - f["intervals"][paths[kx]][0],
                                                    f["intervals"][paths[kx]][1] - f["responses"][names[kx]]]
                                                   for f in front]).T
+        orig = {e["index"]: e for e in ev}
+        for f, x1, y1 in zip(front, fx, fy):  # a re-evaluated point: where its first evaluation had put it
+            e0 = orig.get(f["index"])
+            if f.get("reevaluated") and e0 is not None:
+                x0 = x1 if kx is None else e0["responses"].get(names[kx])
+                y0 = e0["responses"].get(names[ky])
+                if x0 is not None and y0 is not None:
+                    ax.plot([x0, x1], [y0, y1], ":", color="#555555", lw=0.8)
         order = np.argsort(fx)
         if kx is not None:
             ax.plot(np.array(fx)[order], np.array(fy)[order], "-", color="#c44e52", lw=1, alpha=0.7)
@@ -225,7 +234,9 @@ def write_optimize_plots(result: Mapping[str, Any], out_dir: str | os.PathLike) 
         p = o["objectives"][0]["path"]
         ax.set_ylabel(f"best feasible {_short(p, 40)}", fontsize=8)
     else:
-        ax.set_ylabel(f"hypervolume of the feasible front (reference {o.get('reference_point')})", fontsize=8)
+        ref = o.get("reference_point")
+        ref_s = ", ".join(f"{r:.3g}" for r in ref) if ref else "-"
+        ax.set_ylabel(f"hypervolume of the feasible front\n(reference point {ref_s})", fontsize=8)
     ax.grid(alpha=0.3)
     fig.suptitle(_title(result) + " · convergence", fontsize=10)
     paths["convergence.png"] = out / "convergence.png"
