@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 import uuid
 from collections import OrderedDict
@@ -51,6 +52,7 @@ log = logging.getLogger(__name__)
 STUDY_TERMINAL = frozenset({"succeeded", "failed", "canceled"})
 TICK_S = 0.5  # driver poll interval [s]
 LOCK_S = 120
+OPT_LOCK_S = 30  # an optimisation step (replay + ask) takes well under a second: a killed holder stalls little
 
 
 def status_text(status: str, n_cases: int, counts: dict[str, int]) -> str:
@@ -219,8 +221,8 @@ return 1
     def drop_inflight(self, study_id: str, index: int) -> None:
         self.r.srem(self.key(study_id, "inflight"), index)
 
-    def lock(self, study_id: str) -> bool:
-        return bool(self.r.set(self.key(study_id, "lock"), "1", nx=True, ex=LOCK_S))
+    def lock(self, study_id: str, ex: int = LOCK_S) -> bool:
+        return bool(self.r.set(self.key(study_id, "lock"), "1", nx=True, ex=ex))
 
     def unlock(self, study_id: str) -> None:
         self.r.delete(self.key(study_id, "lock"))
@@ -347,7 +349,7 @@ def advance(ss: StudyStore, ctx_factory, study_id: str) -> str:
         return "gone"
     if rec["status"] in STUDY_TERMINAL:
         return "done"
-    if not ss.lock(study_id):
+    if not ss.lock(study_id, OPT_LOCK_S if is_optimize(rec["spec"]) else LOCK_S):
         return "locked"
     try:
         ss.update(study_id, last_tick_at=repr(time.time()))
@@ -1001,12 +1003,15 @@ def optimize_cases(ss: StudyStore, study_id: str, rec: dict, start: int, stop: i
             continue  # ended already (a redelivered task) or served by its twin
         if ss.status(study_id) in STUDY_TERMINAL:
             return "canceled"
+        c.update(started_at=time.time(), pid=os.getpid(), worker=worker)  # still submitted: a lost pool process
+        ss.set_case(study_id, i, c)  # is visible, and its redelivered task runs the case again
         cached = cached_run_case(spec, c["params"])
         out = cached or run_case(spec, c["params"], settings.max_rover_sols)
         if ss.status(study_id) in STUDY_TERMINAL:
             return "canceled"
         if cached:
             c.update(cached)
+            c.pop("worker", None)
         else:
             c.update({k: v for k, v in out.items() if k not in ("run_id", "deduplicated")})
             c["worker"] = worker
@@ -1015,7 +1020,7 @@ def optimize_cases(ss: StudyStore, study_id: str, rec: dict, start: int, stop: i
         ss.drop_inflight(study_id, i)
     ss.update(study_id, last_tick_at=repr(time.time()))
     t0 = time.monotonic()
-    while not ss.lock(study_id):  # another step is asking: wait for it (it may not see this case)
+    while not ss.lock(study_id, OPT_LOCK_S):  # another step is asking: wait for it (it may not see this case)
         if time.monotonic() - t0 > 2.0:
             return "ok"  # the driver tick takes the next step
         time.sleep(0.02)

@@ -19,8 +19,8 @@ STUDY = {"name": "radius-mass-optimisation",
          "factors": [{"name": "rover.radius_m", "range": [1.5, 4.5]}, {"name": "rover.mass_kg", "range": [8, 30]}],
          "design": {"type": "optimize",
                     "objectives": [{"path": "statistics.distance_km.avg", "sense": "maximize"},
-                                   {"path": "statistics.max_speed_ms.max", "sense": "minimize"}],
-                    "constraints": ["statistics.fraction_of_rovers_that_moved >= 0.5"],
+                                   {"path": "statistics.max_speed_ms.avg", "sense": "minimize"}],
+                    "constraints": ["statistics.moving_fraction.avg >= 0.2"],
                     "budget": {"cases": 10}, "batch": 3, "reevaluate_max": 2, "reevaluate_rovers": 12},
          "seed": 2}
 
@@ -38,8 +38,8 @@ def test_optimisation_page_plots_front_compare_and_run_in_full(live_app, browser
     browser.get(f"{live_app}/ui/studies/{sid}")
     assert browser.find_element(By.ID, "study-name").text == "radius-mass-optimisation"
     problem = browser.find_element(By.ID, "opt-problem").text
-    assert "maximize statistics.distance_km.avg [km]" in problem and "minimize statistics.max_speed_ms.max" in problem
-    assert "statistics.fraction_of_rovers_that_moved >= 0.5" in problem and "10 evaluations" in problem
+    assert "maximize statistics.distance_km.avg [km]" in problem and "minimize statistics.max_speed_ms.avg" in problem
+    assert "statistics.moving_fraction.avg >= 0.2" in problem and "10 evaluations" in problem
     badge = wait(browser, lambda d: d.find_element(By.ID, "study-status").get_attribute("data-status") == "succeeded"
                  and d.find_element(By.ID, "study-status"), timeout=180, what="optimisation succeeded")
     assert badge.text == "succeeded"
@@ -56,7 +56,7 @@ def test_optimisation_page_plots_front_compare_and_run_in_full(live_app, browser
     assert [int(tr.get_attribute("data-case")) for tr in rows] == [p["index"] for p in o["front"]]
     heads = [th.text for th in browser.find_elements(By.CSS_SELECTOR, "#front-table thead th")]
     assert heads == ["case", "rover.radius_m [m]", "rover.mass_kg [kg]", "maximize statistics.distance_km.avg [km]",
-                     "minimize statistics.max_speed_ms.max [m/s]", "rovers", "run in full", "compare"]
+                     "minimize statistics.max_speed_ms.avg [m/s]", "rovers", "run in full", "compare"]
     for tr, p in zip(rows, o["front"]):
         cells = [td.text for td in tr.find_elements(By.TAG_NAME, "td")]
         lo, hi = p["intervals"]["statistics.distance_km.avg"]

@@ -1,7 +1,8 @@
 """Optimisation studies on the service (issue 23, points 3 and 4): candidates run as batched cases on
 the real Celery worker processes of conftest, asynchronously (ask/tell, up to ``batch`` in flight),
-with the optimiser's whole state in the study's Redis records; an API SIGKILL mid-study changes
-nothing (the workers carry on, a restarted API reports the same study); results, downloads,
+with the optimiser's whole state in the study's Redis records; an API SIGKILL and a pool-process
+SIGKILL mid-study change nothing (the workers carry on, the lost case reruns, a restarted API reports
+the same study to the same budget); results, downloads,
 the run cache for identical candidates, cancel and admission by cost."""
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ SPEC = {"name": "radius-mass-opt",
         "factors": [{"name": "rover.radius_m", "range": [1.5, 4.5]}, {"name": "rover.mass_kg", "range": [8, 30]}],
         "design": {"type": "optimize",
                    "objectives": [{"path": "statistics.distance_km.avg", "sense": "maximize"},
-                                  {"path": "statistics.max_speed_ms.max", "sense": "minimize"}],
-                   "constraints": ["statistics.fraction_of_rovers_that_moved >= 0.25"],
+                                  {"path": "statistics.max_speed_ms.avg", "sense": "minimize"}],
+                   "constraints": ["statistics.moving_fraction.avg >= 0.2"],
                    "budget": {"cases": BUDGET}, "batch": 2, "reevaluate_max": 2, "reevaluate_rovers": 24},
         "seed": 11}
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -97,7 +98,14 @@ def test_optimisation_on_workers_survives_an_api_sigkill(worker_settings, worker
         assert ss.status(sid) == "running" and at_kill < BUDGET, (ss.status(sid), at_kill)
         # no API at all: the workers tell the finished cases and ask the next ones themselves
         _until(lambda: _ended(ss, sid) >= at_kill + 2, 60, "evaluations while the API is down")
-    print(f"API killed after {at_kill} evaluations, {time.monotonic() - t0:.1f} s")
+        # and a worker pool process killed in the middle of a case: its task is redelivered, the case reruns
+        pool = {pid for w in workers for pid in w.children()}
+        victim = _until(lambda: next(((i, c["pid"]) for i, c in ss.cases(sid).items()
+                                      if c["status"] == "submitted" and c.get("pid") in pool), None), 60,
+                        "a case running in a pool process")
+        os.kill(victim[1], signal.SIGKILL)
+    print(f"API killed after {at_kill} evaluations, pool process {victim[1]} killed in case {victim[0]}, "
+          f"{time.monotonic() - t0:.1f} s")
     with live_uvicorn(env, tmp_path / "api-2.log") as base:
         done = _wait_done(base, sid)
         assert done["status"] == "succeeded", done
@@ -112,7 +120,8 @@ def test_optimisation_on_workers_survives_an_api_sigkill(worker_settings, worker
         reev = [i for i, c in cases.items() if c["reevaluation_of"] is not None]
         assert search == list(range(BUDGET)) and 1 <= len(reev) <= 2, (search, reev)
         assert max(search) < min(reev)  # re-evaluation begins once every search evaluation is in
-        assert all(cases[i]["n_rovers"] == 24 and cases[i]["params"]["mission"]["n_rovers"] == 24 for i in reev)
+        assert all(cases[i]["n_rovers"] == 24 and cases[i]["params"]["mission"]["n_rovers"] == 24 for i in reev), \
+            json.dumps([cases[i] for i in reev])
         assert all(cases[i]["n_rovers"] == 12 for i in search)
         # asynchronous ask/tell: never more than batch (2) in flight, and a candidate is asked as soon
         # as one ends while the other still runs (no lock-step generations)
@@ -124,6 +133,7 @@ def test_optimisation_on_workers_survives_an_api_sigkill(worker_settings, worker
                                                                      if k < j and cases[k]["reevaluation_of"] is None))
         assert overlapping >= BUDGET // 2, spans
         assert all(c["status"] == "succeeded" and c["params"]["seed"] == SEED for c in cases.values())  # common seed
+        assert cases[victim[0]]["pid"] != victim[1]  # rerun by another (or the replacement) pool process
         assert done["progress"]["cases_total"] == n and done["progress"]["cases_succeeded"] == n
         assert o["budget"]["used_cases"] == BUDGET and o["budget"]["reevaluations"] == len(reev)
         assert [e["index"] for e in o["evaluations"]] == list(range(n))
@@ -137,7 +147,7 @@ def test_optimisation_on_workers_survives_an_api_sigkill(worker_settings, worker
         assert front and o["recommended"]["index"] in {p["index"] for p in front}
         assert o["recommended"]["why"] == "knee of the front"
         for p in front:
-            for path in ("statistics.distance_km.avg", "statistics.max_speed_ms.max"):
+            for path in ("statistics.distance_km.avg", "statistics.max_speed_ms.avg"):
                 lo, hi = p["intervals"][path]
                 assert lo <= p["responses"][path] <= hi
         assert len(o["convergence"]) == BUDGET and all(c["hypervolume"] is not None for c in o["convergence"][-3:])
