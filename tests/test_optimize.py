@@ -298,3 +298,52 @@ def test_swarm_two_factor_optimum_matches_a_dense_grid():
     v, se = rec["responses"]["statistics.distance_km.avg"], rec["stderr"]["statistics.distance_km.avg"]
     assert v + 1.96 * math.hypot(se, best[1]) >= best[0], (rec, best)
     assert v > np.percentile([g[0] for g in grid], 75)  # and it is a good design, not a lucky noisy one
+
+
+def test_rover_steps_budget_and_cost_bound():
+    from sim_core.cost import estimate_cost
+    from sim_core.params import from_dict
+    from sim_core.studies import cost_bound, max_evaluations
+
+    base = {"mission": {"n_rovers": 5, "duration_sols": 1}, "metrics": {"enabled": False}}
+    spec = parse_spec({"base": base, "factors": [{"name": "mission.n_rovers", "range": [2, 10]},
+                                                 {"name": "rover.radius_m", "range": [2, 4]}],
+                       "design": {"type": "optimize", "objectives": ["statistics.distance_km.avg"],
+                                  "budget": {"rover_steps": 2.0e6}, "reevaluate_max": 2}, "seed": 1})
+    one = estimate_cost(from_dict({**base, "mission": {"n_rovers": 10, "duration_sols": 1}}), threads=1).rover_steps
+    opt = Optimizer(spec)
+    cands = opt.ask(1000)
+    spent = sum(c.rover_steps for c in cands)
+    assert cands and spent + one > 2.0e6 >= spent  # asked while the costliest next case still fit
+    assert all(c.rover_steps == estimate_cost(from_dict(c.params), threads=1).rover_steps for c in cands)
+    assert len(cands) <= max_evaluations(spec) - 2 * 3  # reevaluate_max x (m - 1) replicates on top
+    bound = cost_bound(spec)
+    assert bound["rover_steps"] >= 2.0e6 and bound["cases"] == max_evaluations(spec)
+    for c in cands:
+        opt.tell(c.index, {"statistics.distance_km.avg": 10.0 + c.factors["rover.radius_m"]},
+                 {"statistics.distance_km.avg": 1.0}, rover_steps=c.rover_steps)
+    r = opt.result()
+    assert r["budget"]["used_rover_steps"] == pytest.approx(spent) and r["budget"]["search_exhausted"]
+    assert r["budget"]["reevaluation"] == "replicates"  # n_rovers is a factor: same swarm, other seeds
+    re = opt.ask(10)
+    assert 1 <= len(re) <= 2 * 3 and all(c.reevaluation_of is not None and c.n_rovers == opt.candidate(
+        c.reevaluation_of).n_rovers and c.params["seed"] != cands[0].params["seed"] for c in re)
+
+
+def test_spec_round_trip_and_stderr_of_fractions():
+    from sim_core.studies.analysis import response_stderr
+
+    spec = parse_spec({"base": {"mission": {"n_rovers": 4}},
+                       "factors": [{"name": "rover.radius_m", "range": [2, 4], "scale": "log"},
+                                   {"name": "environment.climate", "levels": ["reference", "reference-dust-storm"]}],
+                       "design": {"type": "optimize", "budget": {"cases": 9, "rover_steps": 1e9},
+                                  "objectives": [{"path": "metrics.reachability.targets.0.fraction", "reference": 0}],
+                                  "constraints": [{"path": "metrics.power.negative_margin_fraction", "op": "<=",
+                                                   "value": 0.05}], "algorithm": "nsga2", "batch": 2}, "seed": 9})
+    again = parse_spec(spec.to_dict())  # what the service stores is a valid spec again
+    assert again == spec
+    res = {"metrics": {"reachability": {"targets": [{"fraction": 0.25, "fraction_ci95_low": 0.1, "fraction_ci95_high": 0.492}]},
+                       "power": {"negative_margin_fraction": 0.0, "negative_margin_ci95_low": 0.0,
+                                 "negative_margin_ci95_high": 0.392}}}
+    se = response_stderr(spec, res)
+    assert se == pytest.approx({"metrics.reachability.targets.0.fraction": 0.1, "metrics.power.negative_margin_fraction": 0.1})

@@ -7,9 +7,11 @@ in-flight points from being proposed twice), so the service never waits for a wh
 slowest case; its TPE, NSGA-II and GP samplers all take constraints; it is maintained and needs no
 compiled extras (GP needs PyTorch). pymoo's ask/tell is generational (a population at a time).
 
-Algorithms: ``tpe`` (multivariate TPE, any number of objectives), ``nsga2`` (NSGA-II, population
-``max(8, min(50, budget / 6))``), ``gp`` (Gaussian process, PyTorch), ``random``; ``auto`` = TPE,
-or NSGA-II for 2-3 objectives with more than 300 cases.
+Algorithms: ``tpe`` (multivariate TPE with constant liar, any number of objectives, 10-20 random
+start-up trials), ``nsga2`` (NSGA-II, population ``max(10, min(50, budget / 100))``: small
+populations and many generations did best on ZDT1/2, see tests/test_optimize.py), ``gp`` (Gaussian
+process, needs PyTorch), ``random``; ``auto`` = TPE, or NSGA-II for 2-3 objectives with a budget of
+more than 300 cases (where TPE's per-ask cost grows and NSGA-II catches up).
 
 **Determinism.** The optimiser's state is a deterministic function of the spec and the evaluation
 records (:meth:`Optimizer.replay`): candidate ``i`` is sampled by a sampler seeded with
@@ -343,6 +345,7 @@ class Optimizer:
         self._nsga2_memo: dict = {}
         self._re_of: dict[int, list[dict]] = {}  # search index -> its re-evaluation records
         self._rep_cache: tuple[int, bool] = (-1, True)
+        self._simulator: bool | None = None
 
     # ------------------------------------------------------------------ sampling
     def _constraints_func(self, trial) -> list[float]:
@@ -416,8 +419,11 @@ class Optimizer:
                 set_dotted(params, "mission.precision.ci_halfwidth_rel", None)
         m = params.get("mission") if isinstance(params.get("mission"), dict) else {}
         n = int(m.get("n_rovers", self.base_rovers))
+        if self._simulator is None:  # a simulator parameter set (a rover-steps cost) or a test-only model's
+            self._simulator = _cost(case_parameters(self.spec, {}, seed)) is not None
         return Candidate(index=index, factors=dict(factors), params=params, n_rovers=n,
-                         reevaluation_of=reevaluation_of, seed=seed, rover_steps=_cost(params))
+                         reevaluation_of=reevaluation_of, seed=seed,
+                         rover_steps=_cost(params) if self._simulator else None)
 
     def _add(self, cand: Candidate) -> None:
         self._evals[cand.index] = {"cand": cand, "told": False, "failed": False, "responses": None, "stderr": None,
@@ -525,7 +531,8 @@ class Optimizer:
             self._study.tell(index, state=optuna.trial.TrialState.FAIL)
             return
         e["g"] = [(v - c.value) if c.op == "<=" else (c.value - v) for v, c in zip(cvals, self.constraints)]
-        self._study.sampler = self._sampler(index)  # after_trial stores the constraint values on the trial
+        if self.constraints:  # after_trial stores the constraint values on the trial (nothing else to do)
+            self._study.sampler = self._sampler(index)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             self._study.tell(index, values=vals)

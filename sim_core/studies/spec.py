@@ -13,6 +13,23 @@ A study spec is a plain mapping (JSON / YAML / the body of ``POST /v1/studies``)
     seed: 42
     case_seeds: common                                            # or per_case (SeedSequence(seed).spawn)
 
+An optimisation (:mod:`sim_core.studies.optimize`, Optuna ask/tell) replaces the design's cases by a
+search; its responses default to the objectives' and constraints' paths::
+
+    factors:
+      - {name: rover.radius_m, range: [2, 4]}
+      - {name: mission.n_rovers, range: [3, 8], integer: true}     # integers (implied by an int parameter)
+      - {name: environment.climate, levels: [reference, reference-dust-storm]}   # categorical
+    design:
+      type: optimize
+      objectives: [{path: metrics.coverage.union_area_km2, sense: maximize}]   # 1-3; optional `reference`
+      constraints: ["metrics.power.negative_margin_fraction <= 0.05"]         # or {path, op, value}
+      budget: {cases: 60, rover_steps: 1.0e9}    # at least one; search evaluations, estimated rover-steps
+      algorithm: auto                            # auto | tpe | nsga2 | gp | random
+      batch: 4                                   # candidates in flight
+      reevaluate_rovers: 16                      # front re-evaluation (default 4 x base n_rovers)
+      reevaluate_max: 10                         # front points re-evaluated at most
+
 Parsing is strict: every problem raises :class:`StudyError` naming the offending field
 (``factors[1].range``), so the service can answer 422 with the field, like ``/v1/runs``.
 """
