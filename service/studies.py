@@ -707,27 +707,22 @@ def _reeval_rovers(spec: StudySpec) -> int | None:
 
 def optimize_cost(spec: StudySpec) -> tuple[float, str, str]:
     """(estimated rover-steps, what was counted, the field to blame) of an optimisation: the search
-    budget (``budget.cases`` x the costliest candidate, or ``budget.rover_steps`` plus one candidate,
-    whichever is smaller) plus ``reevaluate_max`` re-evaluations at ``reevaluate_rovers``."""
+    budget (``budget.cases`` x the costliest candidate, or ``budget.rover_steps``, whichever is
+    smaller) plus ``reevaluate_max`` re-evaluations of the front (``sim_core.studies.optimize.cost_bound``)."""
+    from sim_core.studies.optimize import cost_bound
+
     d = spec.design
+    bound = cost_bound(spec)
+    total = float(bound.get("rover_steps") or 0.0)
     per_case = optimize_case_cost(spec)
-    checks = []
-    if getattr(d, "budget_rover_steps", None):
-        checks.append((float(d.budget_rover_steps) + per_case, "design.budget.rover_steps",
-                       f"the rover-step budget {d.budget_rover_steps:.3g} plus one candidate"))
-    if getattr(d, "budget_cases", None):
-        checks.append((d.budget_cases * per_case, "design.budget.cases",
-                       f"{d.budget_cases} evaluations x {per_case:.3g} rover-steps (the costliest corner of the factors)"))
-    search, field, what = min(checks) if checks else (0.0, "design.budget", "no budget")
-    rr = _reeval_rovers(spec)
-    reeval = 0.0
-    if rr:
-        n_re = int(getattr(d, "reevaluate_max", 0) or 0)
-        reeval = n_re * optimize_case_cost(spec, n_rovers=rr)
-        what += f" + {n_re} front re-evaluations at {rr} rovers"
-        if reeval > search:
-            field = "design.reevaluate_rovers"
-    return search + reeval, f"estimated integration steps of the optimisation ({what})", field
+    by_cases = d.budget_cases * per_case if d.budget_cases else None
+    if d.budget_rover_steps is not None and (by_cases is None or d.budget_rover_steps <= by_cases):
+        field, what = "design.budget.rover_steps", f"the rover-step budget {d.budget_rover_steps:.3g}"
+    else:
+        field, what = "design.budget.cases", (f"{d.budget_cases} evaluations x {per_case:.3g} rover-steps (the "
+                                              "costliest corner of the factors)")
+    what += f" + the re-evaluations of up to {d.reevaluate_max} front points"
+    return total, f"estimated integration steps of the optimisation ({what})", field
 
 
 def planned_evaluations(spec: StudySpec, per_case_steps: float | None = None) -> int:
