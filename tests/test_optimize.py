@@ -347,3 +347,22 @@ def test_spec_round_trip_and_stderr_of_fractions():
                                  "negative_margin_ci95_high": 0.392}}}
     se = response_stderr(spec, res)
     assert se == pytest.approx({"metrics.reachability.targets.0.fraction": 0.1, "metrics.power.negative_margin_fraction": 0.1})
+
+
+def test_precision_base_evaluates_to_precision_and_reevaluates_tighter():
+    spec = parse_spec({"base": {"mission": {"n_rovers": 4, "duration_sols": 0.3,
+                                            "precision": {"ci_halfwidth_rel": 0.3, "max_rovers": 40}},
+                                "metrics": {"enabled": False}, "seed": 2},
+                       "factors": [{"name": "rover.radius_m", "range": [2, 5]}],
+                       "design": {"type": "optimize", "objectives": ["statistics.distance_km.avg"],
+                                  "budget": {"cases": 4}, "reevaluate_max": 1}, "seed": 1})
+    res = run_optimization(spec, LocalSimulationModel(metrics=False))
+    o = res["optimization"]
+    search = [e for e in o["evaluations"] if e["reevaluation_of"] is None]
+    re = [e for e in o["evaluations"] if e["reevaluation_of"] is not None]
+    assert len(search) == 4 and len(re) == 1 and o["budget"]["reevaluation"] == "more rovers"
+    assert all(4 < e["n_rovers"] <= 40 for e in search)  # rovers added until +/- 30 % (or the cap)
+    orig = o["evaluations"][re[0]["reevaluation_of"]]
+    assert re[0]["n_rovers"] > orig["n_rovers"]  # half the half-width: more rovers, cap 160
+    assert re[0]["stderr"]["statistics.distance_km.avg"] < orig["stderr"]["statistics.distance_km.avg"]
+    assert [r["n_rovers"] for r in res["table"]] == [e["n_rovers"] for e in o["evaluations"]]

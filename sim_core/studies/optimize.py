@@ -33,7 +33,8 @@ feasible evaluations no other feasible one dominates in that sense. A constraint
 its mean satisfies it and ``surely_feasible`` when its whole interval does. When the search budget
 is spent, the front's points (at most ``reevaluate_max``) are re-evaluated with ``reevaluate_rovers``
 rovers (default 4 x the base's; ``mission.precision`` off) and the front is recomputed with those
-numbers (new front points are re-evaluated in turn, within the cap). That is right for per-rover
+numbers (new front points are re-evaluated in turn, within the cap; with ``mission.precision`` and no
+``reevaluate_rovers``: at half the target half-width and 4 x the rover cap). That is right for per-rover
 responses (a swarm mean or a fraction of rovers: every objective and constraint came with a Monte
 Carlo interval in the search). A swarm-extensive response (a coverage area, a total distance) grows
 with the swarm, and ``mission.n_rovers`` may be a factor: then the re-evaluation is ``m - 1``
@@ -130,13 +131,23 @@ def _has_precision(spec: StudySpec) -> bool:
     return isinstance(p, dict) and p.get("ci_halfwidth_rel") is not None
 
 
+def _default_max_rovers() -> int:
+    from ..params import SimulationParams
+
+    return int(SimulationParams().mission.precision.max_rovers)
+
+
 def _cost(params: dict) -> float | None:
-    """Estimated rover-steps of one case; None when ``params`` are not simulator parameters."""
+    """Estimated rover-steps of one case (a ``mission.precision`` case at its rover cap, the most it
+    can take); None when ``params`` are not simulator parameters."""
     from ..cost import estimate_cost
     from ..params import ParameterError, from_dict
 
     try:
-        return float(estimate_cost(from_dict(params), threads=1).rover_steps)
+        p = from_dict(params)
+        if p.mission.precision.ci_halfwidth_rel is not None:
+            p = from_dict({**params, "mission": {**params.get("mission", {}), "n_rovers": p.mission.precision.max_rovers}})
+        return float(estimate_cost(p, threads=1).rover_steps)
     except (ParameterError, TypeError, ValueError, KeyError):
         return None
 
@@ -414,9 +425,15 @@ class Optimizer:
         seed = self.common_seed + (replicate if reevaluation_of is not None and self.replicate else 0)
         params = case_parameters(self.spec, factors, seed)
         if reevaluation_of is not None and not self.replicate:
-            set_dotted(params, "mission.n_rovers", self.reeval_rovers)
-            if _has_precision(self.spec):
-                set_dotted(params, "mission.precision.ci_halfwidth_rel", None)
+            if _has_precision(self.spec) and self.spec.design.reevaluate_rovers is None:
+                # precision runs: half the target half-width (about 4 x the rovers), 4 x the rover cap
+                prec = params["mission"]["precision"]
+                prec["ci_halfwidth_rel"] = prec["ci_halfwidth_rel"] / 2
+                prec["max_rovers"] = min(10_000_000, 4 * int(prec.get("max_rovers") or _default_max_rovers()))
+            else:
+                set_dotted(params, "mission.n_rovers", self.reeval_rovers)
+                if _has_precision(self.spec):
+                    set_dotted(params, "mission.precision.ci_halfwidth_rel", None)
         m = params.get("mission") if isinstance(params.get("mission"), dict) else {}
         n = int(m.get("n_rovers", self.base_rovers))
         if self._simulator is None:  # a simulator parameter set (a rover-steps cost) or a test-only model's
@@ -507,10 +524,11 @@ class Optimizer:
         return None if v is None else float(v)
 
     def tell(self, index: int, responses: Mapping[str, float] | None, stderr: Mapping[str, float] | None = None,
-             failed: bool = False, rover_steps: float | None = None) -> None:
+             failed: bool = False, rover_steps: float | None = None, n_rovers: int | None = None) -> None:
         """Record evaluation ``index``: responses (and Monte Carlo stderr) by response name or path;
         ``failed`` (or a missing / non-finite objective or constraint) records a failure;
-        ``rover_steps``: the case's actual cost (default: the estimate)."""
+        ``rover_steps``: the case's actual cost (default: the estimate); ``n_rovers``: the rovers it
+        took (``mission.precision`` adds rovers; default: the candidate's)."""
         if index not in self._evals:
             raise KeyError(f"evaluation {index} was never asked")
         e = self._evals[index]
@@ -524,6 +542,8 @@ class Optimizer:
         e.update(told=True, failed=bool(bad), responses=resp, stderr=se)
         if rover_steps is not None:
             e["rover_steps"] = float(rover_steps)
+        if n_rovers is not None:
+            e["n_rovers"] = int(n_rovers)
         if e["cand"].reevaluation_of is not None:
             return
         optuna = _optuna()
@@ -715,9 +735,10 @@ class Optimizer:
         for o in self.objectives + self.constraints:
             v, s = self._lookup(resp, o.path), self._lookup(se, o.path) or 0.0
             iv[o.path] = None if v is None else [v - Z95 * s, v + Z95 * s]
-        n_rovers, evaluations = c.n_rovers, 1 + len([x for x in self._re_of.get(i, ()) if x["told"] and not x["failed"]])
+        done = [x for x in self._re_of.get(i, ()) if x["told"] and not x["failed"]]
+        n_rovers, evaluations = self._evals[i].get("n_rovers", c.n_rovers), 1 + len(done)
         if reev and not self.replicate:
-            n_rovers, evaluations = self.reeval_rovers, 1
+            n_rovers, evaluations = done[-1].get("n_rovers", done[-1]["cand"].n_rovers), 1
         return {"index": i, "factors": c.factors, "responses": resp, "stderr": se, "intervals": iv,
                 "reevaluated": reev, "n_rovers": n_rovers, "evaluations": evaluations, **{k: v for k, v in self._feasibility(resp, se).items()
                                                               if k != "constraints"}}
@@ -728,7 +749,7 @@ class Optimizer:
         for i, e in sorted(self._evals.items()):
             c = e["cand"]
             row = {"index": i, "factors": c.factors, "responses": e["responses"] if e["told"] else None,
-                   "stderr": e["stderr"] if e["told"] else None, "n_rovers": c.n_rovers,
+                   "stderr": e["stderr"] if e["told"] else None, "n_rovers": e.get("n_rovers", c.n_rovers),
                    "reevaluation_of": c.reevaluation_of, "seed": c.seed, "rover_steps": e["rover_steps"],
                    "status": "pending" if not e["told"] else "failed" if e["failed"] else "succeeded",
                    "feasible": None, "surely_feasible": None, "violation": None}
@@ -811,11 +832,11 @@ class Optimizer:
             elif e["failed"]:
                 outcomes.append(CaseOutcome(status="failed", error=e.get("error") or {"title": "Evaluation failed"},
                                             responses={k: v for k, v in (e["responses"] or {}).items() if v is not None},
-                                            n_rovers=e["cand"].n_rovers))
+                                            n_rovers=e.get("n_rovers", e["cand"].n_rovers)))
             else:
                 outcomes.append(CaseOutcome(status="succeeded", responses={k: v for k, v in e["responses"].items()
                                                                            if v is not None},
-                                            stderr=e["stderr"], n_rovers=e["cand"].n_rovers))
+                                            stderr=e["stderr"], n_rovers=e.get("n_rovers", e["cand"].n_rovers)))
         res = analyze(self.spec, design, outcomes)
         for row, (i, e) in zip(res["table"], items):
             row["case"] = i
@@ -855,7 +876,7 @@ def run_optimization(spec: StudySpec, model, out_dir: str | os.PathLike | None =
         ok = out.status == "succeeded"
         steps = out.result.get("rover_steps") if ok and isinstance(out.result, Mapping) else None
         opt.tell(c.index, out.responses if ok else None, out.stderr if ok else None, failed=not ok,
-                 rover_steps=steps if isinstance(steps, (int, float)) else None)
+                 rover_steps=steps if isinstance(steps, (int, float)) else None, n_rovers=out.n_rovers)
         if not ok:
             opt._evals[c.index]["error"] = out.error
         n_done += 1
