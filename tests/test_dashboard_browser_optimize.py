@@ -10,7 +10,7 @@ import shutil
 import httpx
 import pytest
 
-from test_dashboard_browser import KEYS, browser, live_app, login, shot, wait  # noqa: F401 - fixtures
+from test_dashboard_browser import KEYS, browser, live_app, login, shot, wait, wait_done  # noqa: F401 - fixtures
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -83,18 +83,26 @@ def test_optimisation_page_plots_front_compare_and_run_in_full(live_app, browser
     wait(browser, lambda d: "/ui/compare?ids=" in d.current_url, timeout=60, what="compare page")
     ids = browser.current_url.split("ids=", 1)[1].split("&")[0].split(",")
     assert len(ids) == 2
-    cases = [httpx.get(f"{live_app}/v1/runs/{i}", headers=hdr, timeout=30).json()["labels"] for i in ids]
-    assert cases == [{"study": sid, "study_case": str(p["index"])} for p in o["front"][:2]]
+    # a re-evaluated point runs as its re-evaluation (more rovers: the numbers the front reports)
+    run_of = {p["index"]: next((e["index"] for e in o["evaluations"] if e["reevaluation_of"] == p["index"]), p["index"])
+              if p["reevaluated"] else p["index"] for p in o["front"]}
+    labels = [httpx.get(f"{live_app}/v1/runs/{i}", headers=hdr, timeout=30).json()["labels"] for i in ids]
+    assert labels == [{"study": sid, "study_case": str(run_of[p["index"]])} for p in o["front"][:2]]
+    assert any(p["reevaluated"] for p in o["front"]), o["front"]
     shot(browser, "15-optimize-compare")
     # back on the study page the compared points link their runs; "run in full" of another one opens its run
     browser.get(f"{live_app}/ui/studies/{sid}")
     first = o["front"][0]["index"]
     wait(browser, lambda d: d.find_element(By.CSS_SELECTOR, f'#front-table tr[data-case="{first}"] a[href="/ui/runs/{ids[0]}"]'),
          what="front row links its run")
+    wait_done(live_app, ids[0])
+    run = httpx.get(f"{live_app}/v1/runs/{ids[0]}/result", headers=hdr, timeout=30).json()
+    want = o["front"][0]["responses"]["statistics.distance_km.avg"]
+    assert run["statistics"]["distance_km"]["avg"] == want  # the full run reproduces the front's number
     more = browser.find_elements(By.CSS_SELECTOR, "#front-table [data-run-case]")
     assert len(more) == len(o["front"]) - 2
     if more:
-        case = more[0].find_element(By.XPATH, "./ancestor::tr").get_attribute("data-case")
+        case = more[0].find_element(By.XPATH, "./ancestor::td").get_attribute("data-run-of")
         more[0].click()
         wait(browser, lambda d: "/ui/runs/" in d.current_url, what="the point's run page")
         run = httpx.get(browser.current_url.replace("/ui/runs/", "/v1/runs/"), headers=hdr, timeout=30).json()

@@ -289,7 +289,11 @@ def optimization_view(spec, spec_dict: dict, block: dict | None, cases: dict[int
             key = o["name"] if o["name"] in resp else o["path"]
             iv = (p.get("intervals") or {}).get(o["path"]) or (p.get("intervals") or {}).get(o["name"]) or [None, None]
             vals.append({"value": resp.get(key), "low": iv[0] if iv else None, "high": iv[1] if len(iv or []) > 1 else None})
-        front.append({"index": p["index"], "factors": p.get("factors") or {}, "objectives": vals,
+        # the case whose run reproduces the reported numbers: the re-evaluation with more rovers, if any
+        reev = [i for i, c in sorted(cases.items()) if c.get("reevaluation_of") == p["index"]
+                and c.get("status") == "succeeded" and c.get("n_rovers") == p.get("n_rovers")]
+        run_case = reev[-1] if p.get("reevaluated") and reev else p["index"]
+        front.append({"index": p["index"], "run_case": run_case, "factors": p.get("factors") or {}, "objectives": vals,
                       "recommended": bool(rec) and rec.get("index") == p["index"],
                       "n_rovers": p.get("n_rovers") or (cases.get(p["index"]) or {}).get("n_rovers")})
     out["front"] = front
