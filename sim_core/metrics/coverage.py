@@ -27,9 +27,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import healpy as hp
 import numpy as np
 
+from ._healpix import path_pixels
 from .config import CoverageConfig
 
 __all__ = ["PATH_STEP_FRACTION", "CoveragePartial", "latlon_to_vec", "vec_to_latlon", "resample_path",
@@ -73,18 +73,19 @@ def track_arrays(result) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     return np.asarray(result.time_s, dtype=np.float64), lat, lon, alive
 
 
-def resample_path(v: np.ndarray, t: np.ndarray, step_rad: float) -> tuple[np.ndarray, np.ndarray]:
+def resample_path(v: np.ndarray, t: np.ndarray, step_rad: float, seg: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Points at arc-length spacing ``step_rad`` along the great-circle polyline through the unit
     vectors ``v`` (m, 3) at times ``t`` (m,), always including both ends.
 
     Returns (points (k, 3), times (k,)); a point's time is the *earliest* time the path is there
-    (a stationary spell maps to its first sample)."""
+    (a stationary spell maps to its first sample). ``seg``: the segment angles, when already
+    computed (``great_circle_distance_rad(v[:-1], v[1:])``)."""
     v = np.asarray(v, dtype=np.float64)
     t = np.asarray(t, dtype=np.float64)
     if v.shape[0] <= 1:
         return v.copy(), t.copy()
     a, b = v[:-1], v[1:]
-    seg = great_circle_distance_rad(a, b)
+    seg = great_circle_distance_rad(a, b) if seg is None else seg
     s = np.concatenate([[0.0], np.cumsum(seg)])
     total = s[-1]
     n = int(math.floor(total / step_rad))
@@ -134,6 +135,8 @@ class CoveragePartial:
 
 def _rover_pixels(points: np.ndarray, times: np.ndarray, nside: int, radius_rad: float) -> tuple[np.ndarray, np.ndarray]:
     """Unique pixels within ``radius_rad`` of any point and the earliest time of each."""
+    import healpy as hp  # imported on use: 1.5 s, and the coverage itself no longer needs it
+
     if points.shape[0] == 0:
         return np.zeros(0, np.int64), np.zeros(0)
     lists = [hp.query_disc(nside, p, radius_rad, inclusive=False) for p in points]
@@ -157,13 +160,24 @@ def coverage_partial(result, cfg: CoverageConfig | None = None, planet_radius_m:
     t, lat, lon, alive = track_arrays(result)
     pix_l, t_l, own_l = [], [], []
     counts = np.zeros(lat.shape[0], dtype=np.int64)
+    # Elementwise work for all rovers at once (the same values as rover by rover): unit vectors
+    # and, where every rover's alive samples are a prefix of its track (a rover ends at its first
+    # NaN), the segment angles; per-rover numpy calls on short arrays cost more than the maths.
+    v_all = latlon_to_vec(lat, lon)
+    n_ok = alive.sum(axis=1)
+    prefix = bool(np.all(alive == (np.arange(lat.shape[1])[None, :] < n_ok[:, None])))
+    seg_all = great_circle_distance_rad(v_all[:, :-1], v_all[:, 1:]) if prefix and lat.shape[1] > 1 else None
     for i in range(lat.shape[0]):
         ok = alive[i]
-        if not ok.any():
+        if not n_ok[i]:
             continue
-        v = latlon_to_vec(lat[i, ok], lon[i, ok])
-        pts, tp = resample_path(v, t[ok], step)
-        p, tf = _rover_pixels(pts, tp, cfg.nside, radius_rad)
+        if seg_all is not None:
+            k = int(n_ok[i])
+            pts, tp = resample_path(v_all[i, :k], t[:k], step, seg=seg_all[i, :k - 1])
+        else:
+            pts, tp = resample_path(v_all[i, ok], t[ok], step)
+        # compiled, healpy's pixels exactly (sim_core.metrics._healpix); _rover_pixels is the reference
+        p, tf = path_pixels(pts, tp, cfg.nside, radius_rad)
         counts[i] = p.size
         pix_l.append(p)
         t_l.append(tf)
@@ -177,12 +191,17 @@ def coverage_partial(result, cfg: CoverageConfig | None = None, planet_radius_m:
 
 
 def _combine(base: CoveragePartial, pix, tt, mult, owner) -> CoveragePartial:
-    order = np.lexsort((tt, pix))
+    # one sort key: the earliest time per pixel is a min-reduction (it was the first of a
+    # lexsort by (pixel, time): the same value, at a third of the cost)
+    order = np.argsort(pix, kind="stable")
     pix, tt, mult, owner = pix[order], tt[order], mult[order], owner[order]
-    start = np.flatnonzero(np.concatenate([[True], pix[1:] != pix[:-1]]))
+    start = np.flatnonzero(np.concatenate([[True], pix[1:] != pix[:-1]])) if pix.size else np.zeros(0, np.intp)
+    if not pix.size:
+        return CoveragePartial(base.nside, base.radius_rad, pix, tt, mult, owner, base.rover_index, base.rover_pixels)
     m = np.add.reduceat(mult, start)
     own = np.where(m == 1, np.maximum.reduceat(owner, start), -1)
-    return CoveragePartial(base.nside, base.radius_rad, pix[start], tt[start], m, own, base.rover_index, base.rover_pixels)
+    return CoveragePartial(base.nside, base.radius_rad, pix[start], np.minimum.reduceat(tt, start), m, own,
+                           base.rover_index, base.rover_pixels)
 
 
 def merge_coverage(parts: list[CoveragePartial]) -> CoveragePartial:
@@ -216,6 +235,8 @@ def region_mask(pix: np.ndarray, nside: int, cfg: CoverageConfig) -> np.ndarray:
     pix = np.asarray(pix, dtype=np.int64)
     if cfg.region == "global":
         return np.ones(pix.shape, dtype=bool)
+    import healpy as hp
+
     theta, phi = hp.pix2ang(nside, pix)
     lat = 90.0 - np.degrees(theta)
     m = (lat >= cfg.lat_min_deg) & (lat <= cfg.lat_max_deg)
@@ -230,6 +251,8 @@ def region_pixel_count(nside: int, cfg: CoverageConfig) -> int:
     npix = 12 * nside * nside
     if cfg.region == "global":
         return npix
+    import healpy as hp
+
     rings = np.arange(1, 4 * nside)
     _start, ringpix, costheta, _sin, shifted = hp.ringinfo(nside, rings)
     lat = np.degrees(np.arcsin(np.clip(costheta, -1.0, 1.0)))

@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats as _st
 
 from ..constants import SOL_S
 from .config import ReachabilityConfig
@@ -58,6 +57,8 @@ def quantile_ci(x: np.ndarray, q: float = 0.5, conf: float = 0.95) -> tuple[floa
     n = x.size
     if n == 0:
         return float("nan"), float("nan")
+    from scipy import stats as _st  # on use: 1.4 s to import, and only targets need it
+
     a = (1 - conf) / 2
     lo_r = int(_st.binom.ppf(a, n, q))  # rank (1-based) of the lower bound
     hi_r = int(_st.binom.ppf(1 - a, n, q)) + 1
