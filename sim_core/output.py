@@ -103,14 +103,23 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
 
 def _jsonable(obj: Any) -> Any:
     """Recursively convert numpy / dataclass / Path objects; non-finite floats to None."""
+    t = type(obj)
+    if t is float:
+        return obj if math.isfinite(obj) else None
+    if t is int or t is str or t is bool or obj is None:
+        return obj
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         obj = dataclasses.asdict(obj)
     if isinstance(obj, Mapping):
         return {str(_jsonable(k)): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, np.ndarray):
+        if obj.dtype.kind in "biu":  # tolist() gives plain ints / bools: nothing to convert
+            return obj.tolist()
+        if obj.dtype.kind == "f" and np.isfinite(obj).all():
+            return obj.tolist()
         obj = obj.tolist()
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return _jsonable_seq(obj)
     if isinstance(obj, np.generic):
         obj = obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
@@ -118,6 +127,22 @@ def _jsonable(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     return obj
+
+
+def _jsonable_seq(seq) -> list:
+    # the per-rover lists of a 10 000-rover run hold ~10^6 numbers: plain ones inline, no recursion
+    out = []
+    append = out.append
+    isfinite = math.isfinite
+    for v in seq:
+        t = type(v)
+        if t is float:
+            append(v if isfinite(v) else None)
+        elif t is int or t is str or t is bool or v is None:
+            append(v)
+        else:
+            append(_jsonable(v))
+    return out
 
 
 def write_json(path: str | os.PathLike[str], obj: Any) -> None:
@@ -432,6 +457,7 @@ def tracks_geojson(
     lifetime_sols: ArrayLike,
     max_points_per_track: int | None = 2000,
     properties: Mapping[str, Any] | None = None,
+    _coords_as_text: bool = False,
 ) -> dict[str, Any]:
     """Rover tracks as a GeoJSON FeatureCollection (RFC 7946), one Feature per rover.
 
@@ -472,15 +498,18 @@ def tracks_geojson(
     for r in range(lats.shape[0]):
         ok = np.flatnonzero(np.isfinite(lats[r]) & np.isfinite(lons[r]))
         keep = np.unique(np.r_[ok[::step], ok[-1:]]) if ok.size else ok
-        pieces = [piece.tolist() for piece in _antimeridian_pieces(lats[r, keep], lons[r, keep])]
-        pieces = [p if len(p) > 1 else p * 2 for p in pieces]  # a LineString needs two positions
+        arrs = [p if len(p) > 1 else np.vstack((p, p))  # a LineString needs two positions
+                for p in _antimeridian_pieces(lats[r, keep], lons[r, keep])]
+        # write_tracks_geojson: the coordinates as JSON text formatted in one compiled pass
+        text = _coords_text(arrs, len(arrs) > 1) if _coords_as_text and arrs else None
+        pieces = [p.tolist() for p in arrs] if text is None else None
         geom: dict[str, Any] | None
-        if not pieces:
+        if not arrs:
             geom = None  # no valid fix at all
-        elif len(pieces) == 1:
-            geom = {"type": "LineString", "coordinates": pieces[0]}
+        elif len(arrs) == 1:
+            geom = {"type": "LineString", "coordinates": text if text is not None else pieces[0]}
         else:
-            geom = {"type": "MultiLineString", "coordinates": pieces}
+            geom = {"type": "MultiLineString", "coordinates": text if text is not None else pieces}
         features.append({"type": "Feature", "id": int(ids[r]), "geometry": geom,
                          "properties": {"rover": int(ids[r]), "distance_km": _jsonable(float(dist[r])),
                                         "lifetime_sols": _jsonable(float(life[r]))}})
@@ -503,10 +532,69 @@ def write_tracks_geojson(
     """Write :func:`tracks_geojson` to ``path`` (compact JSON), atomically; same arguments."""
     doc = tracks_geojson(lat_deg=lat_deg, lon_deg=lon_deg, rover_id=rover_id, distance_km=distance_km,
                          lifetime_sols=lifetime_sols, max_points_per_track=max_points_per_track,
-                         properties=properties)
-    text = json.dumps(doc, separators=(",", ":"), allow_nan=False)  # plain Python values already
+                         properties=properties, _coords_as_text=True)
+    text = _dumps_with_coords(doc)
     with _atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
         fh.write(text)
+
+
+#: Stands for a geometry's coordinates in the document handed to json.dumps (see _dumps_with_coords).
+_COORDS_MARK = "\x00tw-coords\x00"
+
+
+def _dumps_with_coords(doc: dict) -> str:
+    """``json.dumps(doc, separators=(",", ":"))`` of a :func:`tracks_geojson` document whose
+    coordinates were formatted by :func:`_coords_text`: each ``_CoordsText`` goes into the text
+    where json.dumps put its mark, so the output is the same bytes as dumping the lists."""
+    marks = []
+    for f in doc["features"]:
+        g = f["geometry"]
+        if g is not None and isinstance(g["coordinates"], _CoordsText):
+            marks.append(g["coordinates"])
+            g["coordinates"] = _COORDS_MARK
+    text = json.dumps(doc, separators=(",", ":"), allow_nan=False)  # plain Python values already
+    if not marks:
+        return text
+    quoted = json.dumps(_COORDS_MARK)
+    parts = text.split(quoted)
+    if len(parts) != len(marks) + 1:  # the mark also occurs elsewhere (a property): the slow way
+        for f, m in zip((f for f in doc["features"] if f["geometry"] is not None
+                         and f["geometry"]["coordinates"] == _COORDS_MARK), marks):
+            f["geometry"]["coordinates"] = json.loads(m)
+        return json.dumps(doc, separators=(",", ":"), allow_nan=False)
+    out = [parts[0]]
+    for m, rest in zip(marks, parts[1:]):
+        out.append(m)
+        out.append(rest)
+    return "".join(out)
+
+
+class _CoordsText(str):
+    """JSON text of a geometry's coordinates, already formatted."""
+
+
+def _coords_text(pieces: list[np.ndarray], multi: bool) -> _CoordsText | None:
+    """The JSON text json.dumps writes for ``[p.tolist() for p in pieces]`` (``multi``) or
+    ``pieces[0].tolist()``, for pieces rounded to 1e-5 deg; None when a value is not one that the
+    integer formatting reproduces (then the caller dumps the lists).
+
+    A value x = np.round(v, 5) is the double nearest to k / 10^5 (k an integer), and repr(x), which
+    json.dumps writes, is the shortest decimal that reads back as x: k / 10^5 written out, trailing
+    zeros dropped (``12.5``, ``-0.0``, ``3.0``; ``5e-05`` below 1e-4). Formatting k in a compiled
+    loop costs a fiftieth of repr per value; tracks are most of a large run's output."""
+    cat = np.concatenate(pieces) if len(pieces) > 1 else pieces[0]
+    k = np.rint(cat * 1e5)
+    if not (np.all(np.abs(k) < 1e12) and np.array_equal(k / 1e5, cat)):
+        return None
+    lens = np.array([len(p) for p in pieces], dtype=np.int64)
+    buf = _format_coords(k.astype(np.int64).ravel(), np.signbit(cat).ravel(), lens, multi)
+    return _CoordsText(buf.tobytes().decode("ascii"))
+
+
+def _format_coords(k, neg, lens, multi):
+    from .metrics._textfmt import format_coords  # compiled (numba), imported on first use
+
+    return format_coords(k, neg, lens, bool(multi))
 
 
 def map_region(
