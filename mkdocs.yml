@@ -67,6 +67,7 @@ nav:
       - The service and the dashboard: tutorials/service.md
       - "Capella: from init to results": tutorials/capella.md
       - A trade study: tutorials/trade-study.md
+      - An optimisation: tutorials/optimisation.md
       - Adding a worker host: tutorials/worker-host.md
   - How-to:
       - Use the Mars Climate Database: how-to/mcd.md

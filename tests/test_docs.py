@@ -41,6 +41,7 @@ ELSEWHERE = {
     "capella sweep": "tests/test_capella_live.py::test_sweep_records_every_variant_in_the_model_and_csv",
     "capella fetch": "tests/test_capella_live.py::test_timeout_prints_the_run_id_and_fetch_writes_it_later",
     "worker": "tests/test_multihost.py::test_run_on_two_worker_hosts_is_the_one_process_run",
+    "capella optimize": "tests/test_capella_optimize.py::test_example_recommendation_written_design_unchanged_then_applied",
 }
 # every other command a tutorial shows, and who runs it (a new kind must be added here, with a reason)
 OTHER = [

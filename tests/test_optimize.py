@@ -366,3 +366,22 @@ def test_precision_base_evaluates_to_precision_and_reevaluates_tighter():
     assert re[0]["n_rovers"] > orig["n_rovers"]  # half the half-width: more rovers, cap 160
     assert re[0]["stderr"]["statistics.distance_km.avg"] < orig["stderr"]["statistics.distance_km.avg"]
     assert [r["n_rovers"] for r in res["table"]] == [e["n_rovers"] for e in o["evaluations"]]
+
+
+def test_objectives_and_constraints_must_be_responses_not_parameters():
+    """A factor or a parameter as an objective or constraint would fail every case at run time
+    ("no 'rover' in the result"): refused at once, each named, with what to do instead."""
+    from sim_core.studies.spec import StudyError, parse_spec
+
+    spec = {"base": {"mission": {"n_rovers": 3, "duration_sols": 1}},
+            "factors": [{"name": "rover.radius_m", "range": [2, 4]}, {"name": "rover.mass_kg", "range": [10, 30]}],
+            "design": {"type": "optimize", "budget": {"cases": 4},
+                       "objectives": [{"path": "statistics.distance_km.avg"}, {"path": "mission.n_rovers"}],
+                       "constraints": ["rover.mass_kg <= 25", "metrics.power.negative_margin_fraction <= 0.05"]},
+            "seed": 1}
+    with pytest.raises(StudyError) as e:
+        parse_spec(spec)
+    fields = {x["field"]: x["message"] for x in e.value.errors}
+    assert set(fields) == {"design.objectives[1].path", "design.constraints[0].path"}, fields
+    assert "factor" in fields["design.constraints[0].path"] and "range" in fields["design.constraints[0].path"]
+    assert "parameter" in fields["design.objectives[1].path"]

@@ -561,6 +561,19 @@ def _parse_optimize(d: Mapping[str, Any], factors: list[Factor], base: Mapping) 
     rmax = d.get("reevaluate_max", 10)
     if isinstance(rmax, bool) or not isinstance(rmax, int) or not 0 <= rmax <= 1000:
         probs.add("design.reevaluate_max", "must be an integer in [0, 1000]")
+    # an objective or constraint names a response of the run, not a design parameter: a parameter
+    # path would fail every case at run time ("no 'rover' in the result"), so it is refused here
+    params = _parameter_sections()
+    fnames = {f.name for f in factors}
+    for what, items in (("objectives", objectives), ("constraints", constraints)):
+        for i, it in enumerate(items):
+            head = it.path.split(".", 1)[0]
+            if it.path in fnames:
+                probs.add(f"design.{what}[{i}].path", f"{it.path!r} is a factor of this study, not a response: "
+                          "bound it by the factor's range (or levels) instead")
+            elif head in params:
+                probs.add(f"design.{what}[{i}].path", f"{it.path!r} is a parameter, not a response of the run: "
+                          "use a statistics.* or metrics.* path (tumbleweed params / the metric catalogue)")
     for i, f in enumerate(factors):
         if f.distribution is not None:
             probs.add(f"factors[{i}].distribution", "an optimize design searches a range or levels, not a distribution")
@@ -570,6 +583,13 @@ def _parse_optimize(d: Mapping[str, Any], factors: list[Factor], base: Mapping) 
     return Design(type="optimize", objectives=tuple(objectives), constraints=tuple(constraints), budget_cases=bc,
                   budget_rover_steps=brs, algorithm=algorithm, batch=batch, reevaluate_rovers=rr,
                   reevaluate_max=rmax)
+
+
+def _parameter_sections() -> set[str]:
+    """Top-level parameter sections that are not also result sections (``metrics`` is both)."""
+    from sim_core.params import parameter_schema
+
+    return {e["name"].split(".", 1)[0] for e in parameter_schema()} - {"metrics", "statistics"}
 
 
 def _parse_design(d: Any, factors: list[Factor], schema, base: Mapping | None = None) -> Design:
