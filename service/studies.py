@@ -182,6 +182,18 @@ return 1
         self.r.eval(self._SET_CASE, 4, *keys, str(index), json.dumps(json_safe(case)), case.get("status", "?"),
                     "1" if case.get("deduplicated") else "0", self.ttl)
 
+    # set_case only while the study has not ended: a cancel (finish(), WATCH/MULTI) and this script
+    # are atomic with respect to each other, so nothing is asked or recorded after a cancel returned
+    _SET_CASE_LIVE = """
+local st = redis.call('HGET', KEYS[5], 'status')
+if st == 'succeeded' or st == 'failed' or st == 'canceled' then return 0 end
+""" + _SET_CASE
+
+    def set_case_live(self, study_id: str, index: int, case: dict) -> bool:
+        keys = [self.key(study_id, k) for k in ("cases", "case_status", "counts", "cached")] + [self.key(study_id)]
+        return bool(self.r.eval(self._SET_CASE_LIVE, 5, *keys, str(index), json.dumps(json_safe(case)),
+                                case.get("status", "?"), "1" if case.get("deduplicated") else "0", self.ttl))
+
     def case(self, study_id: str, index: int) -> dict | None:
         raw = self.r.hget(self.key(study_id, "cases"), str(index))
         return None if raw is None else json.loads(raw)
@@ -809,9 +821,25 @@ def _copy_result(case: dict, src: dict, src_index: int) -> dict:
 
 def advance_optimize(ss: StudyStore, study_id: str, rec: dict) -> str:
     """One step of an optimisation (the caller holds the study lock): fill duplicates, re-send lost
-    cases, ask for the free slots, send them; finish when the optimiser is done and nothing is in flight."""
+    cases, ask for the free slots, send them; finish when the optimiser is done and nothing is in flight.
+    An optimiser that cannot be rebuilt from the records fails the study visibly (not a retry loop)."""
+    import redis
+
     if ss.status(study_id) in STUDY_TERMINAL:
         return "done"
+    try:
+        return _advance_optimize(ss, study_id, rec)
+    except redis.RedisError:
+        raise  # Redis away: the next tick tries again
+    except Exception as exc:  # noqa: BLE001
+        log.exception("optimisation %s: step failed", study_id)
+        ss.finish(study_id, "failed", error={"type": "https://tumbleweed.example/problems/optimizer-failed",
+                                             "title": "Optimiser failed", "status": 500,
+                                             "detail": f"{type(exc).__name__}: {exc}"})
+        return "done"
+
+
+def _advance_optimize(ss: StudyStore, study_id: str, rec: dict) -> str:
     settings = get_settings()
     spec = spec_and_design(study_id, rec["spec"])[0]
     cases = ss.cases(study_id)
@@ -825,11 +853,13 @@ def advance_optimize(ss: StudyStore, study_id: str, rec: dict) -> str:
             if src.get("status") in ("succeeded", "failed"):
                 cases[i] = _copy_result(dict(c), src, j)
                 cases[i]["ended_at"] = time.time()
-                ss.set_case(study_id, i, cases[i])
+                if not ss.set_case_live(study_id, i, cases[i]):
+                    return "done"
                 ss.drop_inflight(study_id, i)
         elif now - float(c.get("sent_at") or now) > settings.hard_time_limit_s + 30:
             c["sent_at"] = now  # its message was lost with a worker host: send it again (idempotent)
-            ss.set_case(study_id, i, c)
+            if not ss.set_case_live(study_id, i, c):
+                return "done"
             _send_case(study_id, i)
     opt = replay_optimizer(spec, cases)
     inflight = {i for i, c in cases.items() if c.get("status") == "submitted"}
@@ -858,18 +888,21 @@ def advance_optimize(ss: StudyStore, study_id: str, rec: dict) -> str:
                 if src.get("status") in ("succeeded", "failed"):
                     case = _copy_result(case, src, j)
                     case["ended_at"] = case["sent_at"]
-                    ss.set_case(study_id, i, case)
+                    if not ss.set_case_live(study_id, i, case):
+                        return "done"
                     cases[i] = case
                     opt.tell(i, {k: (float("nan") if v is None else v) for k, v in (case.get("responses") or {}).items()},
                              stderr={k: v for k, v in (case.get("stderr") or {}).items() if v is not None} or None,
                              failed=case["status"] != "succeeded")
                     continue
                 case["duplicate_of"] = j  # served when case j ends
-                ss.set_case(study_id, i, case)
+                if not ss.set_case_live(study_id, i, case):
+                    return "done"
             else:
+                if not ss.set_case_live(study_id, i, case):
+                    return "done"  # canceled meanwhile: nothing asked after the cancel
                 ss.r.hset(ss.key(study_id, "paramhash"), h, i)
                 ss.r.expire(ss.key(study_id, "paramhash"), ss.ttl)
-                ss.set_case(study_id, i, case)
                 ss.add_inflight(study_id, i)
                 _send_case(study_id, i)
             cases[i] = case
@@ -999,7 +1032,8 @@ def optimize_cases(ss: StudyStore, study_id: str, rec: dict, start: int, stop: i
         if ss.status(study_id) in STUDY_TERMINAL:
             return "canceled"
         c.update(started_at=time.time(), pid=os.getpid(), worker=worker)  # still submitted: a lost pool process
-        ss.set_case(study_id, i, c)  # is visible, and its redelivered task runs the case again
+        if not ss.set_case_live(study_id, i, c):  # is visible, and its redelivered task runs the case again
+            return "canceled"
         cached = cached_run_case(spec, c["params"])
         out = cached or run_case(spec, c["params"], settings.max_rover_sols)
         if ss.status(study_id) in STUDY_TERMINAL:
@@ -1011,7 +1045,8 @@ def optimize_cases(ss: StudyStore, study_id: str, rec: dict, start: int, stop: i
             c.update({k: v for k, v in out.items() if k not in ("run_id", "deduplicated")})
             c["worker"] = worker
         c["ended_at"] = time.time()
-        ss.set_case(study_id, i, c)
+        if not ss.set_case_live(study_id, i, c):
+            return "canceled"
         ss.drop_inflight(study_id, i)
     ss.update(study_id, last_tick_at=repr(time.time()))
     t0 = time.monotonic()
