@@ -38,6 +38,8 @@ __all__ = ["PATH_STEP_FRACTION", "CoveragePartial", "latlon_to_vec", "vec_to_lat
 
 #: Resampling step along the path as a fraction of the footprint radius [-].
 PATH_STEP_FRACTION = 0.25
+#: Rovers whose unit vectors are computed at once in coverage_partial (~70 MB at 12 000 samples).
+_BLOCK = 256
 
 
 # ---------------------------------------------------------------- spherical geometry
@@ -163,19 +165,22 @@ def coverage_partial(result, cfg: CoverageConfig | None = None, planet_radius_m:
     # Elementwise work for all rovers at once (the same values as rover by rover): unit vectors
     # and, where every rover's alive samples are a prefix of its track (a rover ends at its first
     # NaN), the segment angles; per-rover numpy calls on short arrays cost more than the maths.
-    v_all = latlon_to_vec(lat, lon)
     n_ok = alive.sum(axis=1)
     prefix = bool(np.all(alive == (np.arange(lat.shape[1])[None, :] < n_ok[:, None])))
-    seg_all = great_circle_distance_rad(v_all[:, :-1], v_all[:, 1:]) if prefix and lat.shape[1] > 1 else None
     for i in range(lat.shape[0]):
+        if i % _BLOCK == 0:  # blocks of rovers bound the memory of a large run
+            blk = slice(i, i + _BLOCK)
+            v_all = latlon_to_vec(lat[blk], lon[blk])
+            seg_all = great_circle_distance_rad(v_all[:, :-1], v_all[:, 1:]) if prefix and lat.shape[1] > 1 else None
         ok = alive[i]
         if not n_ok[i]:
             continue
+        j = i % _BLOCK
         if seg_all is not None:
             k = int(n_ok[i])
-            pts, tp = resample_path(v_all[i, :k], t[:k], step, seg=seg_all[i, :k - 1])
+            pts, tp = resample_path(v_all[j, :k], t[:k], step, seg=seg_all[j, :k - 1])
         else:
-            pts, tp = resample_path(v_all[i, ok], t[ok], step)
+            pts, tp = resample_path(v_all[j, ok], t[ok], step)
         # compiled, healpy's pixels exactly (sim_core.metrics._healpix); _rover_pixels is the reference
         p, tf = path_pixels(pts, tp, cfg.nside, radius_rad)
         counts[i] = p.size
