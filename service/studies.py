@@ -15,10 +15,13 @@ Keys (``P`` = ``settings.key_prefix``)::
     P:study:{id}            hash: owner, status, spec (JSON, canonical), n_cases, next_case, tick,
                             created_at/started_at/finished_at/updated_at/last_tick_at, error, result (JSON)
     P:study:{id}:cases      hash case index -> {status, run_id, deduplicated, responses, error} JSON
+                            (optimize: + factors, params, n_rovers, reevaluation_of, sent_at/started_at/
+                            ended_at, pid, duplicate_of: the optimiser's state, see "optimisation" below)
     P:study:{id}:inflight   set of case indices whose run is queued or running
     P:study:{id}:case_status hash case index -> status; P:study:{id}:counts hash status -> cases;
     P:study:{id}:cached     set of case indices answered by the run cache (the three kept by set_case)
     P:study:{id}:fullruns   hash case index -> run id of a batched case run in full
+    P:study:{id}:paramhash  optimize: hash sha256(candidate parameters) -> first case that ran them
     P:study:{id}:lock       driver lock (SET NX EX): one tick at a time
     P:studies               sorted set id -> created_at
 """
