@@ -3,6 +3,15 @@
     .venv/bin/python bench/kernel.py                       # default run (Table 9, default integrator/step)
     .venv/bin/python bench/kernel.py --dt 1 --integrator euler   # the paper's scheme at 1 s
     .venv/bin/python bench/kernel.py --rovers 1000 --sols 10
+    .venv/bin/python bench/kernel.py --compare HEAD~1 --repeat 5     # side by side with another revision
+    .venv/bin/python bench/kernel.py --compare HEAD~1 --callgrind    # + callgrind instructions per rover-step
+
+``--compare REV`` checks REV out with ``git worktree`` under /tmp, then runs both trees in fresh
+processes, interleaved (order alternating each repeat), for the default run and for
+``--dt 1 --integrator euler``; it prints median and spread of rover-steps/s and each tree's peak
+RSS. Wall-clock numbers on a shared machine are noisy; ``--callgrind`` adds the instructions per
+rover-step that valgrind counts inside the kernel call only (one thread, a smaller run), which repeat
+to a few parts in 10^4.
 
 Prints rover-steps/s, wall time (excluding the one-off JIT compile, which is measured
 separately), peak resident memory and the speed-up over the paper's figure (100 rovers x
@@ -12,8 +21,16 @@ separately), peak resident memory and the speed-up over the paper's figure (100 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import pickle
 import resource
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numba
 
@@ -60,6 +77,107 @@ def _upsampled(grid, ppd):
                                dlon_deg=1.0 / ppd, name=f"{grid.name} upsampled x{f} to {ppd} px/deg", sha256="")
 
 
+def _toggle_callgrind(on: bool) -> None:
+    """Switch callgrind's collection for this process (no-op when not under valgrind)."""
+    if os.environ.get("TW_CALLGRIND"):
+        subprocess.run(["callgrind_control", "-i", "on" if on else "off", str(os.getpid())],
+                       check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)
+
+
+def _child(args, num) -> None:
+    """One tree, one process: JIT warm-up, then timed runs; a JSON line on stdout."""
+    p = from_dict({"mission": {"n_rovers": args.rovers, "lifetime": {"mean_sols": args.sols}}, "numerics": num})
+    if args.env_pickle and Path(args.env_pickle).exists():
+        env = pickle.loads(Path(args.env_pickle).read_bytes())
+    else:
+        env = _environment(p, args)
+        if args.env_pickle:
+            Path(args.env_pickle).write_bytes(pickle.dumps(env))
+    simulate(from_dict({"mission": {"n_rovers": 2, "duration_sols": 0.01}, "numerics": num}), environment=env)
+    walls, r = [], None
+    for _ in range(args.repeat):
+        _toggle_callgrind(True)
+        r = simulate(p, environment=env)
+        _toggle_callgrind(False)
+        walls.append(r.wall_time_s)
+    st = swarm_statistics(r)
+    print(json.dumps({"rover_steps": r.rover_steps, "walls": walls,
+                      "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                      "stats": {k: st[k] for k in ("distance_km", "lifetime_sols", "mean_speed_elapsed_ms",
+                                                   "mean_speed_moving_ms", "max_speed_ms")}}))
+
+
+def _worktree(rev: str) -> Path:
+    sha = subprocess.run(["git", "rev-parse", "--short", rev], check=True, capture_output=True, text=True).stdout.strip()
+    path = Path(tempfile.gettempdir()) / f"tw-{sha}"
+    if not (path / "sim_core").exists():
+        subprocess.run(["git", "worktree", "add", "--detach", str(path), sha], check=True, capture_output=True)
+    return path
+
+
+def _run_child(tree: Path, extra: list[str], callgrind: bool = False) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    # this script drives both trees (the old one may predate --child); PYTHONPATH picks the sim_core
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", *extra]
+    if callgrind:
+        out = Path(tempfile.mkdtemp(prefix="tw-cg-")) / "cg.out"
+        env.update(TW_CALLGRIND="1", NUMBA_NUM_THREADS="1")
+        cmd = ["valgrind", "--tool=callgrind", "--collect-atstart=no", "--dump-instr=no",
+               f"--callgrind-out-file={out}", *cmd]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=tree)
+    if res.returncode:
+        raise SystemExit(f"{tree}: child failed\n{res.stderr[-3000:]}")
+    d = json.loads([ln for ln in res.stdout.splitlines() if ln.startswith("{")][-1])
+    if callgrind:
+        totals = [ln for ln in out.read_text().splitlines() if ln.startswith(("totals:", "summary:"))]
+        d["instructions"] = int(totals[-1].split()[1])
+    return d
+
+
+def _compare(args) -> None:
+    """Both trees side by side: several interleaved repeats per configuration."""
+    trees = {"old": _worktree(args.compare), "new": Path(__file__).resolve().parents[1]}
+    sizes = f"--rovers {args.rovers} --sols {args.sols:g}".split()
+    configs = {"default": [], "dt 1 euler": ["--dt", "1", "--integrator", "euler"]}
+    if args.only:
+        configs = {k: v for k, v in configs.items() if k == args.only}
+    pick = tempfile.mkdtemp(prefix="tw-env-") + "/env.pkl"
+    print(f"old = {args.compare} ({trees['old']}), new = working tree ({trees['new']}); "
+          f"{args.rovers} rovers x {args.sols:g} sols; load average {os.getloadavg()[0]:.2f} at start")
+    for k in trees:  # compile (or load) each tree's numba cache outside the measured runs
+        for extra in configs.values():
+            _run_child(trees[k], ["--rovers", "2", "--sols", "0.01", *extra, "--repeat", "1", "--env-pickle", pick])
+    for name, extra in configs.items():
+        rates = {k: [] for k in trees}
+        rss = {k: 0.0 for k in trees}
+        stats = {}
+        for rep in range(args.repeat):
+            for k in (list(trees) if rep % 2 == 0 else list(trees)[::-1]):
+                d = _run_child(trees[k], [*sizes, *extra, "--repeat", "1"])  # real build: honest peak RSS
+                rates[k].append(d["rover_steps"] / d["walls"][0])
+                rss[k] = max(rss[k], d["rss_mb"])
+                stats[k] = d["stats"]
+        print(f"\n[{name}] {d['rover_steps']:.3e} rover-steps per run, {args.repeat} interleaved repeats, "
+              f"{numba.get_num_threads()} threads; load average now {os.getloadavg()[0]:.2f}")
+        med = {}
+        for k in trees:
+            med[k] = statistics.median(rates[k])
+            print(f"  {k}: median {med[k] / 1e6:7.2f} M rover-steps/s  (min {min(rates[k]) / 1e6:.2f}, "
+                  f"max {max(rates[k]) / 1e6:.2f}); peak RSS {rss[k]:.0f} MB")
+        print(f"  speed-up new/old: {med['new'] / med['old']:.2f}x (median); "
+              f"range {min(rates['new']) / max(rates['old']):.2f}x .. {max(rates['new']) / min(rates['old']):.2f}x")
+        worst = max(abs(stats["new"][q][a] / stats["old"][q][a] - 1.0) if stats["old"][q][a] else 0.0
+                    for q in stats["old"] for a in ("avg", "max", "min", "std"))
+        print(f"  Table-10 statistics (avg/max/min/std of {len(stats['old'])} quantities): "
+              f"largest relative difference new vs old {worst:.2e}")
+        if args.callgrind:
+            cg = f"--rovers {args.cg_rovers} --sols {args.cg_sols:g}".split()
+            for k in trees:
+                d = _run_child(trees[k], [*cg, *extra, "--repeat", "1", "--env-pickle", pick], callgrind=True)
+                print(f"  callgrind {k}: {d['instructions']:.4e} instructions in the kernel call, "
+                      f"{d['rover_steps']:.3e} rover-steps: {d['instructions'] / d['rover_steps']:.1f} per rover-step")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rovers", type=int, default=100)
@@ -71,12 +189,23 @@ def main() -> None:
                     "higher = the shipped grid upsampled bilinearly to that size (a stand-in for 16/32 px/deg MEGDR)")
     ap.add_argument("--climate", default="reference", choices=("reference", "mcd-synthetic"),
                     help="reference climate, or a synthetic full-size MCD v6.1 grid (64 x 49 x 12 x 12)")
+    ap.add_argument("--compare", metavar="REV", help="side by side with git revision REV (worktree under /tmp)")
+    ap.add_argument("--callgrind", action="store_true", help="with --compare: callgrind instructions per rover-step")
+    ap.add_argument("--cg-rovers", type=int, default=8, help="rovers of the callgrind run")
+    ap.add_argument("--cg-sols", type=float, default=2.0, help="sols of the callgrind run")
+    ap.add_argument("--only", choices=("default", "dt 1 euler"), help="with --compare: one configuration only")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--env-pickle", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.compare:
+        return _compare(args)
     num = {}
     if args.dt:
         num["dt_s"] = args.dt
     if args.integrator:
         num["integrator"] = args.integrator
+    if args.child:
+        return _child(args, num)
     p = from_dict({"mission": {"n_rovers": args.rovers, "lifetime": {"mean_sols": args.sols}}, "numerics": num})
     t = time.perf_counter()
     env = _environment(p, args)
