@@ -310,9 +310,9 @@ def _coverage_png(result, path: str, part=None, *, relief: TerrainGrid | None = 
     """Raster the HEALPix coverage (first-visit sol per covered pixel) onto a lat/lon grid over the
     globe or ``region`` (finer cells for a region); ``part`` is the run's coverage partial if
     already computed."""
-    import healpy as hp
-
     from .constants import SOL_S
+    # healpy's ang2pix / nside2resol compiled (the same pixels; healpy costs 1.5 s to import)
+    from .metrics._healpix import ang2pix_lonlat, nside2resol
     from .metrics.coverage import coverage_partial
     from .output import plot_coverage_map
 
@@ -322,12 +322,12 @@ def _coverage_png(result, path: str, part=None, *, relief: TerrainGrid | None = 
         lat_e = np.arange(-90.0, 90.0 + 1e-9, COVERAGE_RASTER_DEG)
         lon_e = np.arange(0.0, 360.0 + 1e-9, COVERAGE_RASTER_DEG)
     else:  # ~1000 cells across, no finer than the HEALPix pixels need
-        cell = max((region[1] - region[0]) / 1000.0, 0.5 * float(np.degrees(hp.nside2resol(part.nside))))
+        cell = max((region[1] - region[0]) / 1000.0, 0.5 * float(np.degrees(nside2resol(part.nside))))
         lon_e = np.arange(region[0], region[1] + cell, cell)
         lat_e = np.arange(region[2], region[3] + cell, cell)
     lat_c, lon_c = 0.5 * (lat_e[1:] + lat_e[:-1]), 0.5 * (lon_e[1:] + lon_e[:-1])
-    pix = hp.ang2pix(part.nside, np.broadcast_to(lon_c, (lat_c.size, lon_c.size)),
-                     np.broadcast_to(lat_c[:, None], (lat_c.size, lon_c.size)), lonlat=True)
+    pix = ang2pix_lonlat(part.nside, np.broadcast_to(lon_c, (lat_c.size, lon_c.size)),
+                         np.broadcast_to(lat_c[:, None], (lat_c.size, lon_c.size)))
     first = np.full(pix.shape, np.nan)
     if part.pix.size:
         k = np.clip(np.searchsorted(part.pix, pix), 0, part.pix.size - 1)

@@ -225,3 +225,19 @@ def test_write_json_bytes_equal_the_reference(tmp_path):
     output.write_json(tmp_path / "s.json", obj)
     ref = json.dumps(_ref_jsonable(obj), indent=2, sort_keys=True, allow_nan=False) + "\n"
     assert (tmp_path / "s.json").read_text(encoding="utf-8") == ref
+
+
+@pytest.mark.parametrize("nside", [1, 32, 1024, 4096])
+def test_compiled_ang2pix_is_healpy(nside):
+    from sim_core.metrics._healpix import ang2pix_lonlat, nside2resol
+
+    assert nside2resol(nside) == hp.nside2resol(nside)
+    lat_e, lon_e = np.arange(-90.0, 90.0 + 1e-9, 0.2), np.arange(0.0, 360.0 + 1e-9, 0.2)  # the coverage raster
+    lat_c, lon_c = 0.5 * (lat_e[1:] + lat_e[:-1]), 0.5 * (lon_e[1:] + lon_e[:-1])
+    lon = np.broadcast_to(lon_c, (lat_c.size, lon_c.size))
+    lat = np.broadcast_to(lat_c[:, None], (lat_c.size, lon_c.size))
+    assert np.array_equal(ang2pix_lonlat(nside, lon, lat), hp.ang2pix(nside, lon, lat, lonlat=True))
+    rng = np.random.default_rng(nside)
+    lon, lat = rng.uniform(-400, 400, 50000), rng.uniform(-90, 90, 50000)
+    lat[:50], lat[50:100], lat[100:150] = 90.0, -90.0, 89.9999
+    assert np.array_equal(ang2pix_lonlat(nside, lon, lat), hp.ang2pix(nside, lon, lat, lonlat=True))

@@ -202,3 +202,66 @@ def path_pixels(points: np.ndarray, times: np.ndarray, nside: int, radius_rad: f
         first = np.concatenate([[True], p2[1:] != p2[:-1]]) if p2.size else np.zeros(0, bool)
         pix, tf = p2[first], t2[first]
     return pix, tf
+
+
+_INV_HALFPI = 2.0 / math.pi
+
+
+@nb.njit(cache=True, inline="always")
+def _fmodulo(v1, v2):
+    if v1 >= 0:
+        return v1 if v1 < v2 else np.fmod(v1, v2)  # exact, as C fmod
+    tmp = np.fmod(v1, v2) + v2
+    return 0.0 if tmp == v2 else tmp
+
+
+@nb.njit(cache=True)
+def _ang2pix_ring(nside, theta, phi, out):
+    # T_Healpix_Base::ang2pix -> loc2pix, RING scheme, with HEALPix's arithmetic
+    npix = 12 * nside * nside
+    ncap = 2 * nside * (nside - 1)
+    nl4 = 4 * nside
+    for q in range(theta.size):
+        th, ph = theta[q], phi[q]
+        if not (th >= 0.0 and th <= math.pi) or ph != ph:
+            out[q] = -1
+            continue
+        z = math.cos(th)
+        have_sth = th < 0.01 or th > 3.14159 - 0.01
+        sth = math.sin(th) if have_sth else 0.0
+        za = abs(z)
+        tt = _fmodulo(ph * _INV_HALFPI, 4.0)
+        if za <= 2.0 / 3.0:
+            temp1 = nside * (0.5 + tt)
+            temp2 = nside * z * 0.75
+            jp = np.int64(temp1 - temp2)
+            jm = np.int64(temp1 + temp2)
+            ir = nside + 1 + jp - jm
+            kshift = 1 - (ir & 1)
+            t1 = jp + jm - nside + kshift + 1 + nl4 + nl4
+            ip = (t1 >> 1) & (nl4 - 1) if nside > 1 else (t1 >> 1) % nl4
+            out[q] = ncap + (ir - 1) * nl4 + ip
+        else:
+            tp = tt - np.int64(tt)
+            tmp = nside * math.sqrt(3 * (1 - za)) if (za < 0.99 or not have_sth) else nside * sth / math.sqrt((1.0 + za) / 3.0)
+            jp = np.int64(tp * tmp)
+            jm = np.int64((1.0 - tp) * tmp)
+            ir = jp + jm + 1
+            ip = np.int64(tt * ir)
+            out[q] = 2 * ir * (ir - 1) + ip if z > 0 else npix - 2 * ir * (ir + 1) + ip
+    return out
+
+
+def ang2pix_lonlat(nside: int, lon_deg, lat_deg) -> np.ndarray:
+    """``healpy.ang2pix(nside, lon_deg, lat_deg, lonlat=True)`` (RING) without importing healpy
+    (1.5 s): the same conversion to (theta, phi) in numpy, then HEALPix's loc2pix compiled."""
+    lon, lat = np.broadcast_arrays(np.asarray(lon_deg, dtype=np.float64), np.asarray(lat_deg, dtype=np.float64))
+    theta, phi = np.pi / 2.0 - np.radians(lat), np.radians(lon)  # healpy.lonlat2thetaphi
+    out = np.empty(theta.size, np.int64)
+    _ang2pix_ring(int(nside), np.ascontiguousarray(theta).ravel(), np.ascontiguousarray(phi).ravel(), out)
+    return out.reshape(theta.shape)
+
+
+def nside2resol(nside: int) -> float:
+    """``healpy.nside2resol(nside)`` [rad]: the square root of the pixel area."""
+    return float(np.sqrt(np.pi / (3 * nside * nside)))
