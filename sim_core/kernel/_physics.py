@@ -447,30 +447,6 @@ def propagate_swarm(state, rover_ids, n_steps, dt, out_every, scheme,
                          ls_tab, ut_tab, table_dt, gp, vp, climate_every, out_lat, out_lon)
 
 
-@nb.njit(cache=True)
-def _store_cell(cell, l, t):
-    """cell[:, l] = the 12-tuple t (its items may mix float32 and float64: no runtime index)."""
-    cell[0, l] = t[0]
-    cell[1, l] = t[1]
-    cell[2, l] = t[2]
-    cell[3, l] = t[3]
-    cell[4, l] = t[4]
-    cell[5, l] = t[5]
-    cell[6, l] = t[6]
-    cell[7, l] = t[7]
-    cell[8, l] = t[8]
-    cell[9, l] = t[9]
-    cell[10, l] = t[10]
-    cell[11, l] = t[11]
-
-
-#: rovers advanced together, step by step, by one thread: their steps are independent, so the
-#: CPU overlaps the long dependency chain of one rover's step (sqrt, divisions, exp, cos) with the
-#: others'. Every rover still runs exactly the same instructions, so its numbers do not depend on
-#: which rovers share its block (chunking, batching and thread count stay invisible).
-LANES = 8
-
-
 @nb.njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def propagate_swarm_from(state, rover_ids, step0, n_steps, dt, out_every, scheme,
                          k_area_over_m, g, mu, radius,
@@ -483,8 +459,9 @@ def propagate_swarm_from(state, rover_ids, step0, n_steps, dt, out_every, scheme
     Resumable: a rover's life may be cut into slices (successive calls, each continuing from
     the state the previous one left) with the same numbers bit for bit, provided every slice
     starts at a multiple of ``climate_every`` and of ``out_every`` steps (the held climate
-    sample and the output countdown are not part of ``state``). The service slices long lives
-    so the Python side can renew its lease and check deadlines between slices.
+    sample, the cos/sin of the latitude and the density carried from the last multiple of both,
+    and the output countdown are not part of ``state``). The service slices long lives so the Python side can renew its lease and
+    check deadlines between slices.
 
     state : (n, N_STATE) float64, updated in place (columns S_*): position [deg], velocity
         [m/s], distance [m], moving time [s], max speed [m/s], elapsed time [s], distance in the
@@ -497,266 +474,267 @@ def propagate_swarm_from(state, rover_ids, step0, n_steps, dt, out_every, scheme
         in between (the grids resolve hours and ~100 km; a rover moves metres per step).
     out_lat, out_lon : (n, n_out) float32, trajectory every ``out_every`` steps; column k
         holds the position at t = k out_every dt. Columns past a rover's life are untouched.
-
-    Rovers are advanced in blocks of :data:`LANES` (one block per parallel task), all rovers of
-    a block one step, then the next step: a structure-of-arrays block state ``S[column, lane]``.
     """
     n = state.shape[0]
     guided = gp[G_ACTIVE] != 0.0
     varied = vp[V_ON] != 0.0
     seed = np.int64(vp[V_SEED])
     every = max(np.int64(vp[V_EVERY]), 1)
+    n_ch = 5 if varied else 3
     nlat = height.shape[0]
     nlon = height.shape[1]
     const_ground = tgeom[4] != 0.0
-    # loop invariants as reciprocals: one division a step (1 / cos lat) instead of seven
+    # loop invariants, hoisted by hand (the compiler cannot: the loop writes arrays it might alias):
+    # one division a step (1 / cos lat) instead of seven
     inv_dlat = 1.0 / tgeom[1]
     inv_dlon = 1.0 / tgeom[3]
     kx = 1.0 / (tgeom[3] * DEG * radius)
     ky = 1.0 / (tgeom[1] * DEG * radius)
     deg_per_m = 360.0 / (2.0 * math.pi * radius)
-    n_blocks = (n + LANES - 1) // LANES
-    for b in nb.prange(n_blocks):
-        lo = b * LANES
-        m = min(LANES, n - lo)
-        S = np.empty((N_STATE, LANES))
-        cell = np.empty((12, LANES))  # each lane's terrain cell (12 numbers, _terrain_cell)
-        clim = np.zeros((5, LANES))  # held climate sample (u, v, ln rho0, su, sv)
-        # each lane's 16 climate corners and their grid indices: a rover stays in one climate
-        # cell and time bin for hours, so a refresh is usually just new weights on the same corners
-        cbuf = np.empty((LANES, 4, 4, 5))
-        ckey = np.full((LANES, 4), -1, dtype=np.int64)
-        ci = np.full(LANES, -1, dtype=np.int64)
-        cj = np.full(LANES, -1, dtype=np.int64)
-        due = np.zeros(LANES, dtype=np.int64)  # a fresh sample at the first step: a slice starts on a climate step
-        kcol = np.zeros(LANES, dtype=np.int64)
-        countdown = np.zeros(LANES, dtype=np.int64)
-        left = np.zeros(LANES, dtype=np.int64)  # this call's first step index, then steps left
-        gust = np.zeros(LANES, dtype=np.int64)  # steps to the next OU refresh (no division a step)
-        # cos/sin of the latitude and the density, exact at each climate refresh (every slice
-        # starts on one) and carried between refreshes by the small latitude and height changes
-        # of a step (rotation / Taylor series, error < 1e-14): no cos or exp call on most steps
-        csl = np.zeros((2, LANES))
-        rho_ref = np.zeros((2, LANES))  # (rho, h) at the last refresh
-        c0 = _terrain_cell(height, 0, 0, nlat, nlon)
-        longest = 0
-        for l in range(m):
-            r = lo + l
-            for c in range(N_STATE):
-                S[c, l] = state[r, c]
-            _store_cell(cell, l, c0)
-            i0 = step0[r]  # global step index of this call's first step
-            if i0 == 0 and n_steps[r] >= 0:
-                out_lat[r, 0] = S[S_LAT, l]
-                out_lon[r, 0] = S[S_LON, l]
-            kcol[l] = i0 // out_every  # trajectory column of the last output so far
-            countdown[l] = out_every - i0 % out_every
-            gust[l] = (every - i0 % every) % every
-            left[l] = n_steps[r]
-            longest = max(longest, n_steps[r])
-        for i in range(longest):
-            for l in range(m):
-                if left[l] <= 0:  # life over (or diverged)
-                    continue
-                left[l] -= 1
-                r = lo + l
-                step = step0[r] + i
-                lat = S[S_LAT, l]
-                lon = S[S_LON, l]
-                ve = S[S_VE, l]
-                vn = S[S_VN, l]
-                t = S[S_TIME, l]
-                vmax = S[S_VMAX, l]
-                fresh = due[l] == 0  # a climate refresh at this step
-                if fresh:
-                    csl[0, l] = math.cos(lat * DEG)
-                    csl[1, l] = math.sin(lat * DEG)
-                inv_c = 1.0 / max(csl[0, l], COSLAT_FLOOR)
-                if const_ground:
-                    h, sae, san, cb = 0.0, tgeom[5], tgeom[6], tgeom[7]
-                else:
-                    ti0, tj0, fi, tj = _terrain_locate(lat, lon, nlat, nlon, tgeom, inv_dlat, inv_dlon)
-                    if ti0 != ci[l] or tj0 != cj[l]:  # entered another cell: load its 12 numbers once
-                        ci[l] = ti0
-                        cj[l] = tj0
-                        _store_cell(cell, l, _terrain_cell(height, ti0, tj0, nlat, nlon))
-                    inv_ct = inv_c if 0.0 < fi < nlat - 1.0 else 1.0 / max(_clamped_coslat(lat, fi, nlat, tgeom),
-                                                                           COSLAT_FLOOR)
-                    h, sae, san, cb = _terrain_eval(
-                        (cell[0, l], cell[1, l], cell[2, l], cell[3, l], cell[4, l], cell[5, l], cell[6, l],
-                         cell[7, l], cell[8, l], cell[9, l], cell[10, l], cell[11, l]),
-                        ti0, fi, tj, inv_ct, kx, ky)
-                if fresh:
-                    due[l] = climate_every
-                    ls = table_value(ls_tab, t, table_dt)
-                    ut = table_value(ut_tab, t, table_dt)
-                    s0, s1, ws, t0, t1, wt, y0, y1, wy, x0, x1, wx = _climate_axes(ls, ut, lat, lon, fields, cgeom)
-                    if s0 != ckey[l, 0] or t0 != ckey[l, 1] or y0 != ckey[l, 2] or x0 != ckey[l, 3]:
-                        # (the low corner fixes the high one on every axis)
-                        ckey[l, 0] = s0
-                        ckey[l, 1] = t0
-                        ckey[l, 2] = y0
-                        ckey[l, 3] = x0
-                        _climate_gather(fields, s0, s1, t0, t1, y0, y1, x0, x1, 5 if varied else 3, cbuf[l])
-                    clim[0, l], clim[1, l], clim[2, l], clim[3, l], clim[4, l] = _climate_combine(
-                        cbuf[l], ws, wt, wy, wx, varied, cgeom[8])
-                due[l] -= 1
-                we = clim[0, l]
-                wn = clim[1, l]
-                if varied:
-                    xuf = S[S_XU_F, l]
-                    xvf = S[S_XV_F, l]
-                    xud = S[S_XU_D, l]
-                    xvd = S[S_XV_D, l]
-                    refresh = gust[l] == 0
-                    gust[l] = every - 1 if refresh else gust[l] - 1
-                    if refresh:  # step % every == 0: refresh the OU states (exact discretisation)
-                        # keyed by the update count, not the step: the same gusts at any dt whose
-                        # multiple is the update interval, so a step-size study sees integration error only
-                        rid = rover_ids[r]
-                        n1, n2 = counter_normal_pair(seed, rid, step // every, 0)
-                        n3, n4 = counter_normal_pair(seed, rid, step // every, 1)
-                        if step == 0:  # start in the stationary distribution
-                            xuf, xvf, xud, xvd = n1, n2, n3, n4
-                        else:
-                            af = vp[V_A_FAST]
-                            ad = vp[V_A_DAY]
-                            bf = math.sqrt(1.0 - af * af)
-                            bd = math.sqrt(1.0 - ad * ad)
-                            xuf = af * xuf + bf * n1
-                            xvf = af * xvf + bf * n2
-                            xud = ad * xud + bd * n3
-                            xvd = ad * xvd + bd * n4
-                        S[S_XU_F, l] = xuf
-                        S[S_XV_F, l] = xvf
-                        S[S_XU_D, l] = xud
-                        S[S_XV_D, l] = xvd
-                    fd = vp[V_FRAC_DAY]
-                    cf = math.sqrt(1.0 - fd)
-                    cd = math.sqrt(fd)
-                    we += vp[V_SCALE] * clim[3, l] * (cf * xuf + cd * xud)
-                    wn += vp[V_SCALE] * clim[4, l] * (cf * xvf + cd * xvd)
-                if fresh:
-                    rho = math.exp(clim[2, l] - h * inv_scale_height)  # hydrostatic: rover height vs areoid
-                    rho_ref[0, l] = rho
-                    rho_ref[1, l] = h
-                else:  # exp(-x) of the height change since, x ~ dh / H < 0.01: 6 terms
-                    x = (rho_ref[1, l] - h) * inv_scale_height
-                    rho = rho_ref[0, l] * (1.0 + x * (1.0 + x * (0.5 + x * (1.0 / 6.0 + x * (
-                        1.0 / 24.0 + x * (1.0 / 120.0 + x * (1.0 / 720.0)))))))
-                a_e = g * sae
-                a_n = g * san
-                brake = False
-                if guided:
-                    daydist = S[S_DAYDIST, l]
-                    arrived = S[S_ARRIVED, l]
-                    t_arr = S[S_ARRIVAL_T, l]
-                    lt = table_value(ut_tab, t, table_dt) + lon / 15.0
-                    lt = lt - math.floor(lt / 24.0) * 24.0
-                    if lt < S[S_LT_PREV, l]:  # local midnight passed: a new sol for the daily cap
-                        daydist = 0.0
-                    S[S_LT_PREV, l] = lt
-                    if gp[G_NIGHT] != 0.0 and not (gp[G_DAY_START] <= lt < gp[G_DAY_END]):
+    af = vp[V_A_FAST]
+    ad = vp[V_A_DAY]
+    bf = math.sqrt(1.0 - af * af)
+    bd = math.sqrt(1.0 - ad * ad)
+    gscale = vp[V_SCALE]
+    cf = math.sqrt(1.0 - vp[V_FRAC_DAY])
+    cd = math.sqrt(vp[V_FRAC_DAY])
+    # cos/sin of the latitude are exact at every multiple of both intervals (slices start there)
+    # and rotated in between by the latitude change of a step
+    a_, b_ = climate_every, out_every
+    while b_:
+        a_, b_ = b_, a_ % b_
+    sync_every = climate_every // a_ * out_every
+    for r in nb.prange(n):
+        lat = state[r, S_LAT]
+        lon = state[r, S_LON]
+        ve = state[r, S_VE]
+        vn = state[r, S_VN]
+        dist = state[r, S_DIST]
+        moving = state[r, S_MOVING]
+        vmax = state[r, S_VMAX]
+        t = state[r, S_TIME]
+        daydist = state[r, S_DAYDIST]
+        prop_j = state[r, S_PROP_J]
+        arrived = state[r, S_ARRIVED]
+        lt_prev = state[r, S_LT_PREV]
+        xuf = state[r, S_XU_F]
+        xvf = state[r, S_XV_F]
+        xud = state[r, S_XU_D]
+        xvd = state[r, S_XV_D]
+        t_arr = state[r, S_ARRIVAL_T]
+        braked = state[r, S_BRAKED]
+        rid = rover_ids[r]
+        i0 = step0[r]  # global step index of this call's first step
+        if i0 == 0:
+            out_lat[r, 0] = lat
+            out_lon[r, 0] = lon
+        k = i0 // out_every  # trajectory column of the last output so far
+        countdown = out_every - i0 % out_every
+        gust = (every - i0 % every) % every  # steps to the next OU refresh (no division a step)
+        climate_due = 0  # a fresh sample at the first step: a slice starts on a climate step
+        we_m = 0.0
+        wn_m = 0.0
+        lnrho0 = 0.0
+        su = 0.0
+        sv = 0.0
+        # the 16 climate corners and their grid cell/time bin: a rover stays in one for hours, so
+        # a refresh is usually just new weights on the same corners
+        cbuf = np.empty((4, 4, 5))
+        k_s = -1
+        k_t = -1
+        k_y = -1
+        k_x = -1
+        # (rotation error < 1e-14 over a sync interval): no cos call on most steps
+        sync_cd = (sync_every - i0 % sync_every) % sync_every  # steps to the next exact cos/sin
+        coslat = 1.0
+        sinlat = 0.0
+        # the density: exact at each climate refresh, in between rho = rho_r exp(q - q_r) with
+        # q = ln rho0 - h / H changed only by the height (|q - q_r| ~ dh / H < 0.01): no exp call
+        rho_r = 0.0
+        q_r = 0.0
+        ci = -1
+        cj = -1
+        h00, h01, h10, h11, c00, c01, c10, c11, r00, r01, r10, r11 = _terrain_cell(height, 0, 0, nlat, nlon)
+        for i in range(n_steps[r]):
+            step = i0 + i
+            fresh = climate_due == 0  # a climate refresh at this step
+            sync = sync_cd == 0 or i == 0
+            sync_cd = sync_every - 1 if sync_cd == 0 else sync_cd - 1
+            if sync:
+                coslat = math.cos(lat * DEG)
+                sinlat = math.sin(lat * DEG)
+            inv_c = 1.0 / max(coslat, COSLAT_FLOOR)
+            if const_ground:
+                h, sae, san, cb = 0.0, tgeom[5], tgeom[6], tgeom[7]
+            else:
+                ti0, tj0, fi, tj = _terrain_locate(lat, lon, nlat, nlon, tgeom, inv_dlat, inv_dlon)
+                if ti0 != ci or tj0 != cj:  # entered another cell: load its 12 numbers once
+                    ci = ti0
+                    cj = tj0
+                    h00, h01, h10, h11, c00, c01, c10, c11, r00, r01, r10, r11 = _terrain_cell(
+                        height, ci, cj, nlat, nlon)
+                inv_ct = inv_c if 0.0 < fi < nlat - 1.0 else 1.0 / max(_clamped_coslat(lat, fi, nlat, tgeom),
+                                                                       COSLAT_FLOOR)
+                h, sae, san, cb = _terrain_eval((h00, h01, h10, h11, c00, c01, c10, c11, r00, r01, r10, r11),
+                                                ci, fi, tj, inv_ct, kx, ky)
+            if fresh:
+                climate_due = climate_every
+                ls = table_value(ls_tab, t, table_dt)
+                ut = table_value(ut_tab, t, table_dt)
+                s0, s1, ws, t0, t1, wt, y0, y1, wy, x0, x1, wx = _climate_axes(ls, ut, lat, lon, fields, cgeom)
+                if s0 != k_s or t0 != k_t or y0 != k_y or x0 != k_x:  # (the low corner fixes the high one)
+                    k_s = s0
+                    k_t = t0
+                    k_y = y0
+                    k_x = x0
+                    _climate_gather(fields, s0, s1, t0, t1, y0, y1, x0, x1, n_ch, cbuf)
+                we_m, wn_m, lnrho0, su, sv = _climate_combine(cbuf, ws, wt, wy, wx, varied, cgeom[8])
+            climate_due -= 1
+            we = we_m
+            wn = wn_m
+            if varied:
+                if gust == 0:  # step % every == 0: refresh the OU states (exact discretisation)
+                    gust = every
+                    # keyed by the update count, not the step: the same gusts at any dt whose
+                    # multiple is the update interval, so a step-size study sees integration error only
+                    n1, n2 = counter_normal_pair(seed, rid, step // every, 0)
+                    n3, n4 = counter_normal_pair(seed, rid, step // every, 1)
+                    if step == 0:  # start in the stationary distribution
+                        xuf, xvf, xud, xvd = n1, n2, n3, n4
+                    else:
+                        xuf = af * xuf + bf * n1
+                        xvf = af * xvf + bf * n2
+                        xud = ad * xud + bd * n3
+                        xvd = ad * xvd + bd * n4
+                gust -= 1
+                we += gscale * su * (cf * xuf + cd * xud)
+                wn += gscale * sv * (cf * xvf + cd * xvd)
+            q = lnrho0 - h * inv_scale_height  # hydrostatic: rover height vs areoid
+            x = q - q_r
+            if fresh:
+                rho = math.exp(q)
+                rho_r = rho
+                q_r = q
+            else:  # exp(x), 7 terms: relative error < 2e-16 at |x| = 0.01 (the default 60 s refresh),
+                # 3e-11 at 0.1 (a 1 km drop between refreshes)
+                rho = rho_r * (1.0 + x * (1.0 + x * (0.5 + x * (1.0 / 6.0 + x * (
+                    1.0 / 24.0 + x * (1.0 / 120.0 + x * (1.0 / 720.0)))))))
+            a_e = g * sae
+            a_n = g * san
+            brake = False
+            if guided:
+                lt = table_value(ut_tab, t, table_dt) + lon / 15.0
+                lt = lt - math.floor(lt / 24.0) * 24.0
+                if lt < lt_prev:  # local midnight passed: a new sol for the daily cap
+                    daydist = 0.0
+                lt_prev = lt
+                if gp[G_NIGHT] != 0.0 and not (gp[G_DAY_START] <= lt < gp[G_DAY_END]):
+                    brake = True
+                if gp[G_DAY_CAP_M] > 0.0 and daydist >= gp[G_DAY_CAP_M]:
+                    brake = True
+                if gp[G_TARGET] != 0.0:
+                    be, bn, dtar = _bearing(lat, lon, gp[G_TLAT], gp[G_TLON])
+                    if dtar * radius <= gp[G_STOP_M]:
+                        if t_arr < 0.0:
+                            t_arr = t
+                        arrived = 1.0
+                    if arrived != 0.0 and gp[G_STOP_M] > 0.0:
                         brake = True
-                    if gp[G_DAY_CAP_M] > 0.0 and daydist >= gp[G_DAY_CAP_M]:
+                    wmag = math.sqrt(we * we + wn * wn)
+                    if gp[G_HOLD_COS] <= 1.0 and wmag > 0.0 and (we * be + wn * bn) < gp[G_HOLD_COS] * wmag:
                         brake = True
-                    if gp[G_TARGET] != 0.0:
-                        be, bn, dtar = _bearing(lat, lon, gp[G_TLAT], gp[G_TLON])
-                        if dtar * radius <= gp[G_STOP_M]:
-                            if t_arr < 0.0:
-                                t_arr = t
-                            arrived = 1.0
-                        if arrived != 0.0 and gp[G_STOP_M] > 0.0:
-                            brake = True
-                        wmag = math.sqrt(we * we + wn * wn)
-                        if gp[G_HOLD_COS] <= 1.0 and wmag > 0.0 and (we * be + wn * bn) < gp[G_HOLD_COS] * wmag:
-                            brake = True
-                        if gp[G_STEER] > 0.0:
-                            due_ = we - ve
-                            dun = wn - vn
-                            urel = math.sqrt(due_ * due_ + dun * dun)
-                            if urel > 0.0:
-                                # lateral force up to a fraction of the drag, on the target's side
-                                pe = -dun / urel
-                                pn = due_ / urel
-                                side = pe * be + pn * bn
-                                if side < 0.0:
-                                    pe = -pe
-                                    pn = -pn
-                                drag_acc = k_area_over_m * rho * urel * urel
-                                frac = gp[G_STEER] * min(1.0, abs(side) * 4.0)
-                                a_e += frac * drag_acc * pe
-                                a_n += frac * drag_acc * pn
-                        if gp[G_THRUST] > 0.0 and arrived == 0.0:
-                            a_e += gp[G_THRUST] * be
-                            a_n += gp[G_THRUST] * bn
-                    if gp[G_MU_STATIC] > mu and ve == 0.0 and vn == 0.0:
-                        # breakaway: at rest the drive must beat static friction mu_s
-                        cr = k_area_over_m * rho * math.sqrt(we * we + wn * wn)
-                        de0 = cr * we + a_e
-                        dn0 = cr * wn + a_n
-                        if de0 * de0 + dn0 * dn0 <= (g * gp[G_MU_STATIC] * cb) ** 2:
-                            brake = True
-                    S[S_ARRIVED, l] = arrived
-                    S[S_ARRIVAL_T, l] = t_arr
-                    S[S_DAYDIST, l] = daydist
-                if brake:
-                    ve1 = 0.0
-                    vn1 = 0.0
-                    S[S_BRAKED, l] += dt
-                else:
-                    ve1, vn1 = step_velocity(ve, vn, we, wn, rho, a_e, a_n, cb, dt, k_area_over_m, g, mu, scheme)
-                if scheme == EULER or brake:
-                    de = ve1 * dt  # paper: dx = v^i dt
-                    dn = vn1 * dt
-                else:
-                    de = 0.5 * (ve + ve1) * dt
-                    dn = 0.5 * (vn + vn1) * dt
-                speed = math.sqrt(ve1 * ve1 + vn1 * vn1)
-                if not speed < SPEED_DIVERGED_MS:  # (also NaN) the explicit scheme blew up: stop here,
-                    S[S_VMAX, l] = math.inf        # before a wild step indexes off the grids
-                    left[l] = 0
-                    continue
-                if speed > 0.0:
-                    S[S_MOVING, l] += dt
-                    if speed > vmax:
-                        S[S_VMAX, l] = speed
-                ds = math.sqrt(de * de + dn * dn)
-                S[S_DIST, l] += ds
-                if guided:
-                    S[S_DAYDIST, l] += ds
-                    if gp[G_THRUST] > 0.0 and gp[G_TARGET] != 0.0 and S[S_ARRIVED, l] == 0.0 and not brake:
-                        # electrical energy of the thrust: work F ds / efficiency, F = m a_T,
-                        # G_PROP_KG = m / efficiency
-                        S[S_PROP_J, l] += gp[G_THRUST] * ds * gp[G_PROP_KG]
-                lat, lon, ve, vn = _advance(lat, lon, ve1, vn1, de, dn, deg_per_m, inv_c)
-                if ve == ve1 and vn == vn1:  # no pole crossed: rotate (cos, sin) by the latitude step
-                    d = dn * deg_per_m * DEG
-                    d2 = d * d
-                    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
-                    sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
-                    c_ = csl[0, l]
-                    csl[0, l] = c_ * cd - csl[1, l] * sd
-                    csl[1, l] = csl[1, l] * cd + c_ * sd
-                else:
-                    csl[0, l] = math.cos(lat * DEG)
-                    csl[1, l] = math.sin(lat * DEG)
-                S[S_LAT, l] = lat
-                S[S_LON, l] = lon
-                S[S_VE, l] = ve
-                S[S_VN, l] = vn
-                S[S_TIME, l] = t + dt
-                countdown[l] -= 1
-                if countdown[l] == 0:
-                    countdown[l] = out_every
-                    kcol[l] += 1
-                    if kcol[l] < out_lat.shape[1]:
-                        out_lat[r, kcol[l]] = lat
-                        out_lon[r, kcol[l]] = lon
-        for l in range(m):
-            for c in range(N_STATE):
-                state[lo + l, c] = S[c, l]
-
+                    if gp[G_STEER] > 0.0:
+                        due = we - ve
+                        dun = wn - vn
+                        urel = math.sqrt(due * due + dun * dun)
+                        if urel > 0.0:
+                            # lateral force up to a fraction of the drag, on the target's side
+                            pe = -dun / urel
+                            pn = due / urel
+                            side = pe * be + pn * bn
+                            if side < 0.0:
+                                pe = -pe
+                                pn = -pn
+                            drag_acc = k_area_over_m * rho * urel * urel
+                            frac = gp[G_STEER] * min(1.0, abs(side) * 4.0)
+                            a_e += frac * drag_acc * pe
+                            a_n += frac * drag_acc * pn
+                    if gp[G_THRUST] > 0.0 and arrived == 0.0:
+                        a_e += gp[G_THRUST] * be
+                        a_n += gp[G_THRUST] * bn
+                if gp[G_MU_STATIC] > mu and ve == 0.0 and vn == 0.0:
+                    # breakaway: at rest the drive must beat static friction mu_s
+                    c0 = k_area_over_m * rho * math.sqrt(we * we + wn * wn)
+                    de0 = c0 * we + a_e
+                    dn0 = c0 * wn + a_n
+                    if de0 * de0 + dn0 * dn0 <= (g * gp[G_MU_STATIC] * cb) ** 2:
+                        brake = True
+            if brake:
+                ve1 = 0.0
+                vn1 = 0.0
+                braked += dt
+            else:
+                ve1, vn1 = step_velocity(ve, vn, we, wn, rho, a_e, a_n, cb, dt, k_area_over_m, g, mu, scheme)
+            if scheme == EULER or brake:
+                de = ve1 * dt  # paper: dx = v^i dt
+                dn = vn1 * dt
+            else:
+                de = 0.5 * (ve + ve1) * dt
+                dn = 0.5 * (vn + vn1) * dt
+            speed = math.sqrt(ve1 * ve1 + vn1 * vn1)
+            if not speed < SPEED_DIVERGED_MS:  # (also NaN) the explicit scheme blew up: stop here,
+                vmax = math.inf                # before a wild step indexes off the grids
+                break
+            if speed > 0.0:
+                moving += dt
+                if speed > vmax:
+                    vmax = speed
+            ds = math.sqrt(de * de + dn * dn)
+            dist += ds
+            if guided:
+                daydist += ds
+                if gp[G_THRUST] > 0.0 and gp[G_TARGET] != 0.0 and arrived == 0.0 and not brake:
+                    # electrical energy of the thrust: work F ds / efficiency, F = m a_T,
+                    # G_PROP_KG = m / efficiency
+                    prop_j += gp[G_THRUST] * ds * gp[G_PROP_KG]
+            lat, lon, ve, vn = _advance(lat, lon, ve1, vn1, de, dn, deg_per_m, inv_c)
+            if ve == ve1 and vn == vn1:  # no pole crossed: rotate (cos, sin) by the latitude step
+                d = dn * deg_per_m * DEG
+                d2 = d * d
+                cosd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
+                sind = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
+                c_ = coslat
+                coslat = c_ * cosd - sinlat * sind
+                sinlat = sinlat * cosd + c_ * sind
+            else:
+                coslat = math.cos(lat * DEG)
+                sinlat = math.sin(lat * DEG)
+            t += dt
+            countdown -= 1
+            if countdown == 0:
+                countdown = out_every
+                k += 1
+                if k < out_lat.shape[1]:
+                    out_lat[r, k] = lat
+                    out_lon[r, k] = lon
+        state[r, S_LAT] = lat
+        state[r, S_LON] = lon
+        state[r, S_VE] = ve
+        state[r, S_VN] = vn
+        state[r, S_DIST] = dist
+        state[r, S_MOVING] = moving
+        state[r, S_VMAX] = vmax
+        state[r, S_TIME] = t
+        state[r, S_DAYDIST] = daydist
+        state[r, S_PROP_J] = prop_j
+        state[r, S_ARRIVED] = arrived
+        state[r, S_LT_PREV] = lt_prev
+        state[r, S_XU_F] = xuf
+        state[r, S_XV_F] = xvf
+        state[r, S_XU_D] = xud
+        state[r, S_XV_D] = xvd
+        state[r, S_ARRIVAL_T] = t_arr
+        state[r, S_BRAKED] = braked
 
 
 @nb.njit(cache=True, parallel=True, fastmath=FASTMATH)
