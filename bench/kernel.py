@@ -4,14 +4,16 @@
     .venv/bin/python bench/kernel.py --dt 1 --integrator euler   # the paper's scheme at 1 s
     .venv/bin/python bench/kernel.py --rovers 1000 --sols 10
     .venv/bin/python bench/kernel.py --compare HEAD~1 --repeat 5     # side by side with another revision
-    .venv/bin/python bench/kernel.py --compare HEAD~1 --callgrind    # + callgrind instructions per rover-step
+    .venv/bin/python bench/kernel.py --compare HEAD~1 --instructions # + instructions per rover-step
 
 ``--compare REV`` checks REV out with ``git worktree`` under /tmp, then runs both trees in fresh
 processes, interleaved (order alternating each repeat), for the default run and for
 ``--dt 1 --integrator euler``; it prints median and spread of rover-steps/s and each tree's peak
-RSS. Wall-clock numbers on a shared machine are noisy; ``--callgrind`` adds the instructions per
-rover-step that valgrind counts inside the kernel call only (one thread, a smaller run), which repeat
-to a few parts in 10^4.
+RSS. Wall-clock numbers on a shared machine are noisy; ``--instructions`` adds the user-mode
+instructions per rover-step (``perf stat -e instructions:u``, one thread, a smaller run: the count of
+a process with three timed runs minus that of one with one run, over two runs' rover-steps), which
+repeat to about 0.1 % whatever the load. (``--callgrind`` does the same under valgrind, toggling
+collection around the kernel call; on this machine it did not finish in 5 min for a 4-rover run.)
 
 Prints rover-steps/s, wall time (excluding the one-off JIT compile, which is measured
 separately), peak resident memory and the speed-up over the paper's figure (100 rovers x
@@ -115,6 +117,22 @@ def _worktree(rev: str) -> Path:
     return path
 
 
+def _perf_instructions(tree: Path, extra: list[str]) -> tuple[float, int]:
+    """Instructions per rover-step of the kernel: perf stat of 3 runs minus that of 1 run."""
+    env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1")
+    counts, steps = [], 0
+    for rep in ("1", "3"):
+        out = Path(tempfile.mkdtemp(prefix="tw-perf-")) / "stat.csv"
+        res = subprocess.run(["perf", "stat", "-x,", "-e", "instructions:u", "-o", str(out), sys.executable,
+                              str(Path(__file__).resolve()), "--child", *extra, "--repeat", rep],
+                             env=env, capture_output=True, text=True, cwd=tree)
+        if res.returncode:
+            raise SystemExit(f"{tree}: perf stat failed\n{res.stderr[-3000:]}")
+        counts.append(int([ln for ln in out.read_text().splitlines() if "instructions" in ln][0].split(",")[0]))
+        steps = json.loads([ln for ln in res.stdout.splitlines() if ln.startswith("{")][-1])["rover_steps"]
+    return (counts[1] - counts[0]) / (2 * steps), steps
+
+
 def _run_child(tree: Path, extra: list[str], callgrind: bool = False) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
     # this script drives both trees (the old one may predate --child); PYTHONPATH picks the sim_core
@@ -170,6 +188,13 @@ def _compare(args) -> None:
                     for q in stats["old"] for a in ("avg", "max", "min", "std"))
         print(f"  Table-10 statistics (avg/max/min/std of {len(stats['old'])} quantities): "
               f"largest relative difference new vs old {worst:.2e}")
+        if args.instructions:
+            cg = f"--rovers {args.cg_rovers} --sols {args.cg_sols:g}".split()
+            per = {}
+            for k in trees:
+                per[k], steps = _perf_instructions(trees[k], [*cg, *extra, "--env-pickle", pick])
+                print(f"  instructions:u {k}: {per[k]:.1f} per rover-step ({steps:.3e} rover-steps a run, 1 thread)")
+            print(f"  instruction ratio old/new: {per['old'] / per['new']:.2f}x")
         if args.callgrind:
             cg = f"--rovers {args.cg_rovers} --sols {args.cg_sols:g}".split()
             for k in trees:
@@ -190,9 +215,10 @@ def main() -> None:
     ap.add_argument("--climate", default="reference", choices=("reference", "mcd-synthetic"),
                     help="reference climate, or a synthetic full-size MCD v6.1 grid (64 x 49 x 12 x 12)")
     ap.add_argument("--compare", metavar="REV", help="side by side with git revision REV (worktree under /tmp)")
-    ap.add_argument("--callgrind", action="store_true", help="with --compare: callgrind instructions per rover-step")
-    ap.add_argument("--cg-rovers", type=int, default=8, help="rovers of the callgrind run")
-    ap.add_argument("--cg-sols", type=float, default=2.0, help="sols of the callgrind run")
+    ap.add_argument("--instructions", action="store_true", help="with --compare: perf-stat instructions per rover-step")
+    ap.add_argument("--callgrind", action="store_true", help="with --compare: callgrind instructions per rover-step (slow)")
+    ap.add_argument("--cg-rovers", type=int, default=16, help="rovers of the instruction-count run")
+    ap.add_argument("--cg-sols", type=float, default=2.0, help="sols of the instruction-count run")
     ap.add_argument("--only", choices=("default", "dt 1 euler"), help="with --compare: one configuration only")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--env-pickle", help=argparse.SUPPRESS)

@@ -1,9 +1,9 @@
 """Kernel speed-up regression (issue 24 item 2): Table-10 statistics of fixed small runs stay within
 0.5 % of the numbers of the pre-change kernel.
 
-REFERENCE was produced by the kernel at commit ba50fc1 (before the lane-blocked kernel, the cached
-climate corners, the reciprocal constants and the carried cos/sin and density) with this file's
-CASES; ``bench/kernel.py --compare ba50fc1`` runs both trees side by side on the Table-9 swarm and
+REFERENCE was produced by the kernel at commit ba50fc1 (before the cached climate corners, the
+hoisted reciprocal constants, the carried cos/sin of the latitude and density, the gust countdown)
+with this file's CASES; ``bench/kernel.py --compare ba50fc1`` runs both trees side by side on the Table-9 swarm and
 prints the largest relative difference of the statistics independently. The new kernel's
 arithmetic differs from the old one by rounding only (~1e-15 relative), so the tolerance has room
 for a compiler or libm change, not for a physics change.
