@@ -38,8 +38,9 @@ __all__ = ["PATH_STEP_FRACTION", "CoveragePartial", "latlon_to_vec", "vec_to_lat
 
 #: Resampling step along the path as a fraction of the footprint radius [-].
 PATH_STEP_FRACTION = 0.25
-#: Rovers whose unit vectors are computed at once in coverage_partial (~70 MB at 12 000 samples).
-_BLOCK = 256
+#: Rovers whose unit vectors are computed at once in coverage_partial (9 MB at 12 000 samples:
+#: small blocks reuse the same memory; fresh pages are costly here, ~50 ms per 10 MB).
+_BLOCK = 32
 
 
 # ---------------------------------------------------------------- spherical geometry

@@ -149,7 +149,7 @@ def _telemetry_chunk(lat, lon, alive, t, ut_unw, cfg: TelemetryConfig, relays, R
 
 
 def telemetry_partial(result, cfg: TelemetryConfig | None = None, network: NetworkConfig | None = None,
-                      chunk: int = 512) -> dict:
+                      chunk: int = 32) -> dict:
     """The per-rover part of the telemetry budget of the rovers of ``result`` (a run or one chunk of
     it), keyed by ``rover_index``; relays come from ``network.relays``. Each rover's numbers depend on
     its own track only, so :func:`merge_telemetry` of disjoint rover sets is exact. Rovers are
@@ -187,7 +187,7 @@ def merge_telemetry(parts: list[dict]) -> dict:
 
 
 def telemetry_metrics(result, cfg: TelemetryConfig | None = None, network: NetworkConfig | None = None,
-                      chunk: int = 512) -> dict:
+                      chunk: int = 32) -> dict:
     """Telemetry budget of a SwarmResult; relays come from ``network.relays``."""
     cfg = cfg if cfg is not None else result.params.metrics.telemetry
     network = network if network is not None else result.params.metrics.network
