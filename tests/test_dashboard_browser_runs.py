@@ -25,6 +25,26 @@ from test_dashboard_browser import (  # noqa: F401 - fixtures
 
 pytestmark = pytest.mark.timeout(240)
 
+
+def fresh(fn, tries: int = 50):
+    """``fn()`` again when the live refresh (every 2 s) replaced an element between finding and using
+    it: a StaleElementReferenceException is the page moving on, not a failure."""
+    from selenium.common.exceptions import StaleElementReferenceException
+
+    for k in range(tries):
+        try:
+            return fn()
+        except StaleElementReferenceException:
+            if k == tries - 1:
+                raise
+            time.sleep(0.1)
+
+
+def click(browser, css: str) -> None:
+    from selenium.webdriver.common.by import By
+
+    fresh(lambda: browser.find_element(By.CSS_SELECTOR, css).click())
+
 # small runs (a few seconds on the 3 pool processes) with every metric family: landing-site spawn
 # (50 x 20 km ellipse at 0 N 0 E) with a reachability target there (some rovers reach it), and two design
 # variables that differ between the runs: radius and n_rovers
@@ -152,21 +172,23 @@ def test_run_list_sorts_archives_and_deletes(live_app, browser):  # noqa: F811
     browser.get(f"{live_app}/ui")
 
     def mine() -> list[str]:
-        return [r.get_attribute("data-run") for r in browser.find_elements(By.CSS_SELECTOR, "#run-rows tr[data-run]")
-                if r.get_attribute("data-run") in ids.values()]
+        return fresh(lambda: [r.get_attribute("data-run") for r in
+                              browser.find_elements(By.CSS_SELECTOR, "#run-rows tr[data-run]")
+                              if r.get_attribute("data-run") in ids.values()])
 
     def dist(run_id: str) -> float:
-        return float(browser.find_element(By.CSS_SELECTOR, f'tr[data-run="{run_id}"] td[data-col="distance_km"]').text.replace("\u2009", ""))
+        return fresh(lambda: float(browser.find_element(
+            By.CSS_SELECTOR, f'tr[data-run="{run_id}"] td[data-col="distance_km"]').text.replace("\u2009", "")))
 
     wait(browser, lambda d: len(mine()) == 3, what="the three runs")
-    heads = [th.text for th in browser.find_elements(By.CSS_SELECTOR, "#runs thead th")]
+    heads = fresh(lambda: [th.text for th in browser.find_elements(By.CSS_SELECTOR, "#runs thead th")])
     assert "radius_m [m]" in " ".join(heads) and "distance [km]" in " ".join(heads) and "moved" in heads, heads
-    browser.find_element(By.CSS_SELECTOR, 'th[data-sort="distance_km"] a').click()
+    click(browser, 'th[data-sort="distance_km"] a')
     wait(browser, lambda d: "sort=distance_km" in d.current_url, what="sorted by distance")
-    th = browser.find_element(By.CSS_SELECTOR, 'th[data-sort="distance_km"]')
-    assert th.get_attribute("aria-sort") == "descending"
+    assert fresh(lambda: browser.find_element(By.CSS_SELECTOR, 'th[data-sort="distance_km"]')
+                 .get_attribute("aria-sort")) == "descending"
     assert [dist(i) for i in mine()] == sorted((dist(i) for i in mine()), reverse=True)
-    browser.find_element(By.CSS_SELECTOR, 'th[data-sort="distance_km"] a').click()
+    click(browser, 'th[data-sort="distance_km"] a')
     wait(browser, lambda d: "dir=asc" in d.current_url, what="ascending")
     assert [dist(i) for i in mine()] == sorted(dist(i) for i in mine())
     browser.execute_script("window.__sorted = 1")  # the live refresh must keep the order (no reload)
@@ -182,7 +204,7 @@ def test_run_list_sorts_archives_and_deletes(live_app, browser):  # noqa: F811
     shot(browser, "23-run-list-sorted")
 
     # archive a: gone from the default list, back with the filter
-    browser.find_element(By.CSS_SELECTOR, f'tr[data-run="{ids["a"]}"] [data-archive]').click()
+    click(browser, f'tr[data-run="{ids["a"]}"] [data-archive]')
     wait(browser, lambda d: ids["a"] not in mine() and len(mine()) == 2, what="archived run hidden")
     browser.get(f"{live_app}/ui?archived=only")
     row = wait(browser, lambda d: d.find_element(By.CSS_SELECTOR, f'tr[data-run="{ids["a"]}"]'), what="archived list")
@@ -194,12 +216,12 @@ def test_run_list_sorts_archives_and_deletes(live_app, browser):  # noqa: F811
     # delete b: a dismissed confirmation changes nothing, an accepted one deletes it
     browser.get(f"{live_app}/ui")
     wait(browser, lambda d: len(mine()) == 3, what="list again")
-    browser.find_element(By.CSS_SELECTOR, f'tr[data-run="{ids["b"]}"] [data-purge]').click()
+    click(browser, f'tr[data-run="{ids["b"]}"] [data-purge]')
     alert = wait(browser, lambda d: d.switch_to.alert, what="confirm")
     assert "cannot be undone" in alert.text
     alert.dismiss()
     assert ids["b"] in mine()
-    browser.find_element(By.CSS_SELECTOR, f'tr[data-run="{ids["b"]}"] [data-purge]').click()
+    click(browser, f'tr[data-run="{ids["b"]}"] [data-purge]')
     wait(browser, lambda d: d.switch_to.alert, what="confirm").accept()
     wait(browser, lambda d: ids["b"] not in mine() and len(mine()) == 2, what="deleted")
     assert httpx.get(f"{live_app}/v1/runs/{ids['b']}", headers={"X-API-Key": KEYS["alice"]}).status_code == 404
