@@ -55,18 +55,23 @@ class ProblemError(ServiceError):
         super().__init__(msg)
 
 
+def _timeout_message(kind, job_id, waited_s, last, hint, otherwise):
+    """What a run or study that outlived its wait says: its last status and progress, and how to get
+    its result into the model later (``hint``) or ``otherwise``."""
+    frac = ((last or {}).get("progress") or {}).get("fraction")
+    msg = "%s %s did not finish within %.0f s (last status %s%s); it keeps running on the service" % (
+        kind, job_id, waited_s, (last or {}).get("status", "?"),
+        ", %.0f %% done" % (100 * frac) if isinstance(frac, (int, float)) else "")
+    return msg + (": write its result into the model later with\n  %s" % hint if hint else otherwise)
+
+
 class RunTimeout(ServiceError):
     """The run did not finish in time; it keeps running on the service. ``hint``: how to write its
     result into the model later (``tumbleweed capella fetch ...``)."""
 
     def __init__(self, run_id, waited_s, last, hint=None):
         self.run_id, self.waited_s, self.last, self.hint = run_id, waited_s, last, hint
-        frac = ((last or {}).get("progress") or {}).get("fraction")
-        msg = "run %s did not finish within %.0f s (last status %s%s); it keeps running on the service" % (
-            run_id, waited_s, (last or {}).get("status", "?"),
-            ", %.0f %% done" % (100 * frac) if isinstance(frac, (int, float)) else "")
-        msg += ": write its result into the model later with\n  %s" % hint if hint else ": raise --timeout or fetch it later"
-        super().__init__(msg)
+        super().__init__(_timeout_message("run", run_id, waited_s, last, hint, ": raise --timeout or fetch it later"))
 
 
 class RunFailed(ServiceError):
@@ -82,12 +87,7 @@ class StudyTimeout(ServiceError):
 
     def __init__(self, study_id, waited_s, last, hint=None):
         self.study_id, self.waited_s, self.last, self.hint = study_id, waited_s, last, hint
-        frac = ((last or {}).get("progress") or {}).get("fraction")
-        msg = "study %s did not finish within %.0f s (last status %s%s); it keeps running on the service" % (
-            study_id, waited_s, (last or {}).get("status", "?"),
-            ", %.0f %% done" % (100 * frac) if isinstance(frac, (int, float)) else "")
-        msg += ": write its result into the model later with\n  %s" % hint if hint else ""
-        super().__init__(msg)
+        super().__init__(_timeout_message("study", study_id, waited_s, last, hint, ""))
 
 
 class StudyFailed(ServiceError):
