@@ -388,14 +388,16 @@ def _merged_run(run_id: str, rec: dict, payloads: dict):
     return params, merge_results(parts), partials
 
 
-def _render(run_id: str, rec: dict, payloads: dict, host: str) -> None:
+def _render(run_id: str, rec: dict, payloads: dict, host: str, run=None) -> None:
     """The map half: map.png, coverage.png. Call with the ``render`` lock held."""
     from sim_core.environment.build import build_environment
     from sim_core.metrics.coverage import merge_coverage
     from sim_core.products import save_map_products, save_summary_products
 
     t, t_epoch = time.perf_counter(), time.time()
-    params, merged, partials = _merged_run(run_id, rec, payloads)
+    # ``run``: the aggregation's own (params, merged, partials) when it draws the maps itself, so the
+    # chunk tracks are not read from the store a second time
+    params, merged, partials = run or _merged_run(run_id, rec, payloads)
     terrain, _ = build_environment(params.environment, params.rover.radius_m)
     coverage = merge_coverage([p["coverage"] for p in partials]) \
         if partials and all(p is not None and "coverage" in p for p in partials) else None
@@ -475,8 +477,9 @@ def aggregate(self, run_id: str) -> str:
         if not _precision_gate(st, run_id, rec):  # a re-triggered aggregate decides an undecided round
             return "precision: more rovers"
         rec = st.get(run_id) or rec  # with the precision report, if the gate just recorded it
+        merged_run = None
         if "summary" not in st.finished_parts(run_id) or st.pending_result(run_id) is None:
-            params, merged, partials = _merged_run(run_id, rec, payloads)
+            merged_run = params, merged, partials = _merged_run(run_id, rec, payloads)
             _, climate = build_environment(params.environment, params.rover.radius_m)
             partial = sa.merge_partials(partials)
             metrics = sa.mission_metrics(merged, climate, partial)  # once: stats.json and the result share it
@@ -507,7 +510,7 @@ def aggregate(self, run_id: str) -> str:
         if "maps" not in st.finished_parts(run_id) and st.try_lock(run_id, "render", settings.hard_time_limit_s):
             try:
                 if "maps" not in st.finished_parts(run_id):
-                    _render(run_id, rec, payloads, self.request.hostname)
+                    _render(run_id, rec, payloads, self.request.hostname, merged_run)
             finally:
                 st.unlock(run_id, "render")
         return "succeeded" if _try_complete(run_id) else "summary done"
