@@ -79,6 +79,19 @@ def _peak_rss_mb(pids) -> float:
     return total
 
 
+def _finish(api: str, run_id: str, pids) -> tuple[dict, float]:
+    """(final status, peak worker RSS [MiB]) of a run, polled every 0.2 s."""
+    import httpx
+
+    peak = 0.0
+    while True:
+        s = httpx.get(f"{api}/v1/runs/{run_id}", timeout=30).json()
+        peak = max(peak, _peak_rss_mb(pids))
+        if s["status"] in ("succeeded", "failed", "canceled"):
+            return s, peak
+        time.sleep(0.2)
+
+
 def one(store: str, n_workers: int, body: dict, tmp: Path, redis_url: str, aws: dict) -> tuple[float, float]:
     import httpx
 
@@ -94,7 +107,7 @@ def one(store: str, n_workers: int, body: dict, tmp: Path, redis_url: str, aws: 
     try:
         api_dir = Path(tempfile.mkdtemp(dir=tmp, prefix="api-"))
         port = _port()
-        env = base | settings | {"HOME": str(api_dir), "TMPDIR": str(api_dir), "TUMBLEWEED_WARM_ENVIRONMENT": "false"}
+        env = base | settings | {"HOME": str(api_dir), "TMPDIR": str(api_dir)}
         procs.append(Proc([sys.executable, "-m", "uvicorn", "service.main:app", "--host", "127.0.0.1", "--port",
                            str(port), "--log-level", "warning"], env, api_dir, api_dir / "api.log"))
         for i in range(n_workers):
@@ -108,25 +121,33 @@ def one(store: str, n_workers: int, body: dict, tmp: Path, redis_url: str, aws: 
         _wait(lambda: httpx.get(api + "/healthz", timeout=2).status_code == 200, 60, "API")
         for p in procs[1:]:
             _wait(lambda p=p: " warm" in p.log.read_text(errors="replace"), 300, "worker")
+        # a warm cluster, as in service: one tiny run first (the API's data checksum, each worker's
+        # store and Redis connections); the workers warmed their environment and kernel at start
+        _finish(api, httpx.post(api + "/v1/runs", json={"mission": {"n_rovers": 1, "duration_sols": 0.05}},
+                                timeout=60).json()["id"], [])
         t0 = time.perf_counter()
         r = httpx.post(api + "/v1/runs", json=body, timeout=60)
         r.raise_for_status()
-        run_id, peak = r.json()["id"], 0.0
-        while True:
-            s = httpx.get(f"{api}/v1/runs/{run_id}", timeout=30).json()
-            peak = max(peak, _peak_rss_mb([p.p.pid for p in procs[1:]]))
-            if s["status"] in ("succeeded", "failed", "canceled"):
-                break
-            time.sleep(0.2)
+        run_id = r.json()["id"]
+        s, peak = _finish(api, run_id, [p.p.pid for p in procs[1:]])
         wall = time.perf_counter() - t0
         if s["status"] != "succeeded":
             raise SystemExit(f"bench/hosts.py: run {s['status']}: {s.get('error')}")
         prov = httpx.get(f"{api}/v1/runs/{run_id}/result", timeout=30).json()["provenance"]
         chunks = [x for x in prov.get("chunk_wall_time_s") or [] if x is not None]
         fin = prov.get("finish") or {}
-        print(f"    {len(chunks)} chunks: {sum(chunks):.1f} s of chunk work (longest {max(chunks):.1f} s); "
-              f"aggregation: summary {fin.get('summary', {}).get('wall_time_s', float('nan')):.1f} s, "
-              f"maps {fin.get('maps', {}).get('wall_time_s', float('nan')):.1f} s", flush=True)
+        ph = prov.get("chunk_phases_s") or {}
+
+        def parts(d):
+            return ", ".join(f"{k} {v:.1f}" for k, v in d.items())
+
+        print(f"    {len(chunks)} chunks: {ph.get('total', float('nan')):.1f} s of chunk tasks summed "
+              f"({parts({k: v for k, v in ph.items() if k != 'total'})}); longest kernel {max(chunks):.1f} s",
+              flush=True)
+        for half in ("summary", "maps"):
+            f = fin.get(half, {})
+            print(f"    aggregation {half}: {f.get('wall_time_s', float('nan')):.1f} s "
+                  f"({parts(f.get('phases_s') or {})})", flush=True)
         return wall, peak
     finally:
         for p in procs:

@@ -15,6 +15,7 @@ import hashlib
 import io
 import json
 import math
+import zipfile
 from typing import Any
 
 import numpy as np
@@ -126,8 +127,13 @@ def tracks_bytes(res, partial: dict[str, np.ndarray] | None = None) -> bytes:
     _, bulk = _array_fields(res)
     arrays = {k: getattr(res, k) for k in bulk}
     arrays.update({_PARTIAL_PREFIX + k: v for k, v in (partial or {}).items()})
+    # np.savez_compressed's zlib level 6 cost 2.4x level 1's CPU per chunk for 7 % fewer bytes
+    # (400 rovers x 2 sols: 93 vs 38 ms, 666 vs 720 kB); np.load reads either
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+        for k, v in arrays.items():
+            with z.open(k + ".npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(v), allow_pickle=False)
     return buf.getvalue()
 
 

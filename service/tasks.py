@@ -75,12 +75,17 @@ def chunk_key(run_id: str, index: int) -> str:
 
 
 @contextlib.contextmanager
-def _products_dir(run_id: str):
+def _products_dir(run_id: str, phases: dict | None = None):
     """A private temporary directory for sim_core's product writers; its files are then put into the
-    store under ``runs/<id>/`` (each object whole), and the directory removed."""
+    store under ``runs/<id>/`` (each object whole), and the directory removed. ``phases``: gets
+    the seconds spent writing ("products") and uploading ("upload")."""
     with tempfile.TemporaryDirectory(prefix=f"tw-{run_id[:8]}-") as d:
+        t = time.perf_counter()
         yield Path(d)
+        t_up = time.perf_counter()
         artifacts().put_dir(run_key(run_id), d)
+        if phases is not None:
+            phases.update(products=t_up - t, upload=time.perf_counter() - t_up)
 
 
 def problem(title: str, detail: str, status: int = 500, kind: str = "run-failed") -> dict:
@@ -217,9 +222,18 @@ def _leased_chunk(self, st, settings, rec, run_id, index, token) -> str:
         from sim_core.environment.build import build_environment
 
         _, climate = build_environment(params.environment, params.rover.radius_m)
+        t_metrics = time.monotonic()
+        partial = sa.chunk_metrics_partial(res, climate)
+        t_pack = time.monotonic()
+        blob = sa.tracks_bytes(res, partial)
+        t_put = time.monotonic()
         # whole or not at all: the aggregation never reads a half-written chunk (retried through an outage)
-        artifacts().put(chunk_key(run_id, index), sa.tracks_bytes(res, sa.chunk_metrics_partial(res, climate)))
+        artifacts().put(chunk_key(run_id, index), blob)
         payload = sa.chunk_payload(res)
+        # where a chunk's time goes (bench/hosts.py sums them): kernel, metric partials, packing, store
+        payload["phases_s"] = {"kernel": float(res.wall_time_s), "metrics": t_pack - t_metrics,
+                               "pack": t_put - t_pack, "store": time.monotonic() - t_put,
+                               "total": time.monotonic() - t_start}
         payload["worker"] = self.request.hostname  # who computed it (diagnostics; tests check sharing)
         payload["attempt"] = attempts
         payload["finished_at"] = time.time()  # [s since epoch] for the run's timeline
@@ -398,16 +412,25 @@ def _render(run_id: str, rec: dict, payloads: dict, host: str, run=None) -> None
     # ``run``: the aggregation's own (params, merged, partials) when it draws the maps itself, so the
     # chunk tracks are not read from the store a second time
     params, merged, partials = run or _merged_run(run_id, rec, payloads)
+    phases = {"read": time.perf_counter() - t}
     terrain, _ = build_environment(params.environment, params.rover.radius_m)
     coverage = merge_coverage([p["coverage"] for p in partials]) \
         if partials and all(p is not None and "coverage" in p for p in partials) else None
-    with _products_dir(run_id) as d:
+    with _products_dir(run_id, phases) as d:
         save_map_products(merged, d, terrain, coverage)
         # the GeoJSON tracks need the tracks only: drawn in this half, beside the metrics of the other
         # (a 10 000-rover run spends about as long on them as on its metrics)
         save_summary_products(merged, d, products=("tracks",))
     store().finish_part_done(run_id, "maps", {"worker": host, "started_at": t_epoch,
-                                              "wall_time_s": time.perf_counter() - t})
+                                              "wall_time_s": time.perf_counter() - t, "phases_s": phases})
+
+
+def _summed_phases(phases) -> dict[str, float]:
+    total: dict[str, float] = {}
+    for ph in phases:
+        for k, v in (ph or {}).items():
+            total[k] = total.get(k, 0.0) + float(v)
+    return total
 
 
 def _try_complete(run_id: str) -> bool:
@@ -480,10 +503,12 @@ def aggregate(self, run_id: str) -> str:
         merged_run = None
         if "summary" not in st.finished_parts(run_id) or st.pending_result(run_id) is None:
             merged_run = params, merged, partials = _merged_run(run_id, rec, payloads)
+            phases = {"read": time.perf_counter() - t_start}
             _, climate = build_environment(params.environment, params.rover.radius_m)
             partial = sa.merge_partials(partials)
             metrics = sa.mission_metrics(merged, climate, partial)  # once: stats.json and the result share it
-            with _products_dir(run_id) as d:  # tracks.geojson: the map half (_render)
+            phases["metrics"] = time.perf_counter() - t_start - phases["read"]
+            with _products_dir(run_id, phases) as d:  # tracks.geojson: the map half (_render)
                 save_summary_products(merged, d, climate=climate, metrics=metrics or None,
                                       products=tuple(k for k in SUMMARY_PRODUCTS if k != "tracks"))
             # enough to reproduce the run exactly: code, data identities, chunking, who ran what
@@ -492,6 +517,8 @@ def aggregate(self, run_id: str) -> str:
                           "seed": params.seed, "chunks": rec["chunks"],
                           "workers": sorted({str(payloads[i].get("worker")) for i in range(n_chunks)}),
                           "chunk_wall_time_s": [payloads[i].get("wall_time_s") for i in range(n_chunks)],
+                          # summed over the chunks: kernel, metric partials, packing, store, total
+                          "chunk_phases_s": _summed_phases(payloads[i].get("phases_s") for i in range(n_chunks)),
                           "chunks_finished_at": [payloads[i].get("finished_at") for i in range(n_chunks)],
                           "aggregated_by": self.request.hostname}
             if rec.get("precision_report"):  # how many rovers the precision target took
@@ -505,7 +532,8 @@ def aggregate(self, run_id: str) -> str:
             st.r.hincrby(st.run_key(run_id), "aggregations", 1)
             st.put_pending_result(run_id, result)
             st.finish_part_done(run_id, "summary", {"worker": self.request.hostname, "started_at": t_epoch,
-                                                    "wall_time_s": time.perf_counter() - t_start})
+                                                    "wall_time_s": time.perf_counter() - t_start,
+                                                    "phases_s": phases})
         # the map half is done, running elsewhere, or (lost message, busy queue) done here
         if "maps" not in st.finished_parts(run_id) and st.try_lock(run_id, "render", settings.hard_time_limit_s):
             try:

@@ -239,7 +239,10 @@ def track_samples(result, terrain: TerrainGrid | None = None) -> dict[str, np.nd
     ltst0 = np.asarray(marstime.true_solar_time_prime_meridian_h(days), dtype=float)
     ltst = np.mod(ltst0 + np.where(ok, lon, 0.0) / 15.0, 24.0)
     relief = terrain if terrain is not None else _run_terrain(p)
-    return {"speed_ms": np.where(ok, speed, np.nan), "height_m": np.asarray(height_at(relief, lat, lon)),
+    # only where the track is (a swarm of exponential lives is mostly NaN padding late in a run)
+    height = np.full(lat.shape, np.nan)
+    height[ok] = height_at(relief, lat[ok], lon[ok])
+    return {"speed_ms": np.where(ok, speed, np.nan), "height_m": height,
             "ls_deg": np.where(ok, ls, np.nan), "ltst_h": np.where(ok, ltst, np.nan)}
 
 

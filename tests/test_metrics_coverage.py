@@ -157,3 +157,22 @@ def test_resampling_is_linear_in_path_length():
     # a stationary track gives one point, whatever its number of samples
     pts, tt = resample_path(latlon_to_vec(np.zeros(1000), np.zeros(1000)), np.arange(1000.0), step)
     assert pts.shape[0] == 1 and tt[0] == 0.0
+
+
+def test_compiled_resampling_is_the_numpy_one_bit_for_bit():
+    """coverage_partial resamples with a compiled copy of resample_path: same points, same times,
+    on random walks of every scale, stationary spells and two-sample paths."""
+    from sim_core.metrics.coverage import _resample_prefix, great_circle_distance_rad, resample_path
+
+    rng = np.random.default_rng(3)
+    step = PATH_STEP_FRACTION * 10e3 / 3389500.0
+    for trial in range(400):
+        m = int(rng.integers(2, 300))
+        lat = np.clip(np.cumsum(rng.normal(0, rng.choice([1e-4, 0.01, 0.3]), m)) + rng.uniform(-80, 80), -90, 90)
+        lon = np.cumsum(rng.normal(0, 0.02, m)) + rng.uniform(0, 360)
+        if trial % 5 == 0 and m > 20:
+            lat[5:20], lon[5:20] = lat[5], lon[5]
+        v, t = latlon_to_vec(lat, lon), np.arange(m) * 600.0
+        seg = great_circle_distance_rad(v[:-1], v[1:])
+        want, got = resample_path(v, t, step, seg=seg), _resample_prefix(v, t, seg, step)
+        assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1]), trial

@@ -26,11 +26,24 @@ def interpolate_climate(field: np.ndarray, climate, ls_deg, ut_h, lat_deg, lon_d
     from ..kernel._physics import climate_field_many
 
     _, cgeom = climate.kernel_arrays()
-    values = np.ascontiguousarray(np.asarray(field, dtype=np.float32).transpose(2, 3, 0, 1))
+    values = _kernel_order(field, climate)
     b = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (ls_deg, ut_h, lat_deg, lon_deg)))
     flat = [np.ascontiguousarray(x.ravel()) for x in b]
     flat[3] = np.mod(flat[3], 360.0)
     return climate_field_many(values, cgeom, *flat).reshape(b[0].shape)[()]
+
+
+def _kernel_order(field: np.ndarray, climate) -> np.ndarray:
+    """``field`` (season, UT, lat, lon) as the sampler reads it, place-major float32, memoised on
+    the grid while ``field`` is one of its own arrays (the power budget samples the dust opacity
+    in blocks of rovers: the transposed copy of the whole field cost more than the sampling)."""
+    memo = getattr(climate, "__dict__", {}).get("_kernel_order_memo")
+    if memo is not None and memo[0] is field:
+        return memo[1]
+    values = np.ascontiguousarray(np.asarray(field, dtype=np.float32).transpose(2, 3, 0, 1))
+    if hasattr(climate, "__dict__") and any(field is v for v in vars(climate).values()):
+        object.__setattr__(climate, "_kernel_order_memo", (field, values))  # frozen grid: memo only
+    return values
 
 
 class Points(NamedTuple):

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from ._healpix import path_pixels
@@ -111,6 +112,53 @@ def resample_path(v: np.ndarray, t: np.ndarray, step_rad: float, seg: np.ndarray
     return p, times
 
 
+@nb.njit(cache=True)
+def _resample_prefix(v, t, seg, step_rad):
+    """:func:`resample_path` compiled, for a path whose segment angles ``seg`` are given: the same
+    floating-point operations in the same order (libm's sin, sequential sums), so the same points
+    and times bit for bit, without ~20 numpy calls per rover (tests/test_metrics_coverage.py)."""
+    m = v.shape[0]
+    nseg = m - 1
+    s = np.empty(m)
+    s[0] = 0.0
+    acc = 0.0
+    for i in range(nseg):
+        acc += seg[i]
+        s[i + 1] = acc
+    total = s[m - 1]
+    n = int(math.floor(total / step_rad))
+    last = n * step_rad
+    extra = total - last > 1e-12 * max(1.0, total)
+    kk = n + 1 + (1 if extra else 0)
+    pts = np.empty((kk, 3))
+    times = np.empty(kk)
+    j = 0  # searchsorted(s, target, "left"): targets increase, so the search only moves forward
+    for q in range(kk):
+        target = q * step_rad if q <= n else total
+        while j < m and s[j] < target:
+            j += 1
+        k = min(max(j - 1, 0), nseg - 1)
+        th = seg[k]
+        u = (target - s[k]) / th if th > 0 else 0.0
+        u = min(max(u, 0.0), 1.0)
+        sin_th = math.sin(th)
+        if sin_th < 1e-9:
+            wa = 1.0 - u
+            wb = u
+        else:
+            wa = math.sin((1.0 - u) * th) / sin_th
+            wb = math.sin(u * th) / sin_th
+        x = wa * v[k, 0] + wb * v[k + 1, 0]
+        y = wa * v[k, 1] + wb * v[k + 1, 1]
+        z = wa * v[k, 2] + wb * v[k + 1, 2]
+        nrm = math.sqrt(x * x + y * y + z * z)
+        pts[q, 0] = x / nrm
+        pts[q, 1] = y / nrm
+        pts[q, 2] = z / nrm
+        times[q] = t[k] + u * (t[k + 1] - t[k])
+    return pts, times
+
+
 # ---------------------------------------------------------------- partial (mergeable) coverage
 
 @dataclass
@@ -179,7 +227,8 @@ def coverage_partial(result, cfg: CoverageConfig | None = None, planet_radius_m:
         j = i % _BLOCK
         if seg_all is not None:
             k = int(n_ok[i])
-            pts, tp = resample_path(v_all[j, :k], t[:k], step, seg=seg_all[j, :k - 1])
+            pts, tp = (_resample_prefix(v_all[j, :k], t[:k], seg_all[j, :k - 1], step) if k > 1
+                       else (v_all[j, :k].copy(), t[:k].copy()))
         else:
             pts, tp = resample_path(v_all[j, ok], t[ok], step)
         # compiled, healpy's pixels exactly (sim_core.metrics._healpix); _rover_pixels is the reference
