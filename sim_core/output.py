@@ -494,28 +494,44 @@ def tracks_geojson(
     if max_points_per_track is not None and max_points_per_track < 2:
         raise ValueError(f"max_points_per_track must be >= 2 or None, got {max_points_per_track}")
     step = 1 if max_points_per_track is None else max(1, math.ceil(lats.shape[1] / max_points_per_track))
+    if _coords_as_text:
+        from .metrics._textfmt import format_coords, track_coords  # compiled (numba), imported on use
     features = []
     for r in range(lats.shape[0]):
+        geom: dict[str, Any] | None
+        if _coords_as_text:
+            # write_tracks_geojson: the whole track to JSON text in two compiled calls, the same
+            # text as the lists below (tests/test_metrics_speed.py compares them byte for byte)
+            k, neg, lens, exact = track_coords(lats[r], lons[r], step)
+            if exact:
+                text = _CoordsText(format_coords(k, neg, lens, lens.size > 1).tobytes().decode("ascii")) \
+                    if lens.size else None
+                geom = None if text is None else {"type": "LineString" if lens.size == 1 else "MultiLineString",
+                                                  "coordinates": text}
+                features.append(_feature(ids[r], geom, dist[r], life[r]))
+                continue
         ok = np.flatnonzero(np.isfinite(lats[r]) & np.isfinite(lons[r]))
         keep = np.unique(np.r_[ok[::step], ok[-1:]]) if ok.size else ok
         arrs = [p if len(p) > 1 else np.vstack((p, p))  # a LineString needs two positions
                 for p in _antimeridian_pieces(lats[r, keep], lons[r, keep])]
-        # write_tracks_geojson: the coordinates as JSON text formatted in one compiled pass
         text = _coords_text(arrs, len(arrs) > 1) if _coords_as_text and arrs else None
         pieces = [p.tolist() for p in arrs] if text is None else None
-        geom: dict[str, Any] | None
         if not arrs:
             geom = None  # no valid fix at all
         elif len(arrs) == 1:
             geom = {"type": "LineString", "coordinates": text if text is not None else pieces[0]}
         else:
             geom = {"type": "MultiLineString", "coordinates": text if text is not None else pieces}
-        features.append({"type": "Feature", "id": int(ids[r]), "geometry": geom,
-                         "properties": {"rover": int(ids[r]), "distance_km": _jsonable(float(dist[r])),
-                                        "lifetime_sols": _jsonable(float(life[r]))}})
+        features.append(_feature(ids[r], geom, dist[r], life[r]))
     doc = {"type": "FeatureCollection", "planet": "Mars", "crs_wkt": _MARS_CRS_WKT, **_jsonable(dict(properties or {})),
            "features": features}
     return doc
+
+
+def _feature(rover_id, geom: dict | None, distance_km: float, lifetime_sols: float) -> dict[str, Any]:
+    return {"type": "Feature", "id": int(rover_id), "geometry": geom,
+            "properties": {"rover": int(rover_id), "distance_km": _jsonable(float(distance_km)),
+                           "lifetime_sols": _jsonable(float(lifetime_sols))}}
 
 
 def write_tracks_geojson(
