@@ -1,8 +1,8 @@
 """Celery tasks: ``run_chunk`` (rovers ``start <= i < stop`` of one run), ``render_maps`` and ``aggregate``.
 
 No chord: the chunk that completes the set enqueues the two halves of the aggregation,
-``render_maps`` (map.png, coverage.png) and ``aggregate`` (mission metrics from the chunks'
-partials plus the network, stats.json, trajectories.nc, plots.png, the result); the one that finishes
+``render_maps`` (map.png, coverage.png, trajectories.nc) and ``aggregate`` (mission metrics from the
+chunks' partials plus the network, stats.json, tracks.geojson, plots.png, the result); the one that finishes
 last succeeds the run. Both are re-runnable (locks, recorded finished parts and a terminal-status
 check make each run once); ``aggregate`` renders the maps itself if that half is neither done
 nor running (a lost message), and the API's watchdog re-triggers ``aggregate`` if all chunks
@@ -369,8 +369,8 @@ def _maybe_aggregate(run_id: str) -> None:
         if not _precision_gate(st, run_id, rec):
             return  # more rovers: the new chunks finish the run
         st.reset_aggregate_request(run_id)
-        # two halves that run in parallel where two workers are free: the maps need only the tracks
-        # and coverage partials; metrics, statistics, netCDF and plots go with the result
+        # two halves that run in parallel where two workers are free: the maps and the netCDF need
+        # only the tracks and coverage partials; metrics, statistics, GeoJSON and plots go with the result
         q = get_settings().queue
         render_maps.apply_async((run_id,), queue=q)
         aggregate.apply_async((run_id,), queue=q)
@@ -403,7 +403,7 @@ def _merged_run(run_id: str, rec: dict, payloads: dict):
 
 
 def _render(run_id: str, rec: dict, payloads: dict, host: str, run=None) -> None:
-    """The map half: map.png, coverage.png. Call with the ``render`` lock held."""
+    """The map half: map.png, coverage.png, trajectories.nc. Call with the ``render`` lock held."""
     from sim_core.environment.build import build_environment
     from sim_core.metrics.coverage import merge_coverage
     from sim_core.products import save_map_products, save_summary_products
@@ -418,9 +418,10 @@ def _render(run_id: str, rec: dict, payloads: dict, host: str, run=None) -> None
         if partials and all(p is not None and "coverage" in p for p in partials) else None
     with _products_dir(run_id, phases) as d:
         save_map_products(merged, d, terrain, coverage)
-        # the GeoJSON tracks need the tracks only: drawn in this half, beside the metrics of the other
-        # (a 10 000-rover run spends about as long on them as on its metrics)
-        save_summary_products(merged, d, products=("tracks",))
+        # trajectories.nc needs the tracks and terrain only: written in this half, beside the metrics
+        # of the other, it balances the two (default run: 3.0 / 3.7 s instead of 4.5 / 2.2 s; 10 000
+        # rovers x 2 sols: 5.8 / 6.6 s instead of 9.1 / 3.2 s)
+        save_summary_products(merged, d, terrain=terrain, products=("trajectories",))
     store().finish_part_done(run_id, "maps", {"worker": host, "started_at": t_epoch,
                                               "wall_time_s": time.perf_counter() - t, "phases_s": phases})
 
@@ -508,9 +509,9 @@ def aggregate(self, run_id: str) -> str:
             partial = sa.merge_partials(partials)
             metrics = sa.mission_metrics(merged, climate, partial)  # once: stats.json and the result share it
             phases["metrics"] = time.perf_counter() - t_start - phases["read"]
-            with _products_dir(run_id, phases) as d:  # tracks.geojson: the map half (_render)
+            with _products_dir(run_id, phases) as d:  # trajectories.nc: the map half (_render)
                 save_summary_products(merged, d, climate=climate, metrics=metrics or None,
-                                      products=tuple(k for k in SUMMARY_PRODUCTS if k != "tracks"))
+                                      products=tuple(k for k in SUMMARY_PRODUCTS if k != "trajectories"))
             # enough to reproduce the run exactly: code, data identities, chunking, who ran what
             provenance = {**merged.provenance, "code_commit": sa.code_commit(),
                           "climate_sha256": climate.checksum(), "data_version": sa.data_version(params.environment),

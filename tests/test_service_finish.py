@@ -42,9 +42,9 @@ def test_maps_then_summary(finish_env, api):
     run_id = _run_chunks(api, BODY)
     assert tasks.render_maps.apply(args=(run_id,)).get() == "maps done"
     assert tasks.store().get(run_id)["status"] == "running"  # half done is not done
-    # the map half also writes the GeoJSON tracks (tracks only, no metrics: it balances the halves)
-    assert {"map.png", "coverage.png", "tracks.geojson"} <= _products(run_id)
-    assert not {"stats.json", "trajectories.nc", "plots.png"} & _products(run_id)
+    # the map half also writes the netCDF (tracks and terrain only, no metrics: it balances the halves)
+    assert {"map.png", "coverage.png", "trajectories.nc"} <= _products(run_id)
+    assert not {"stats.json", "tracks.geojson", "plots.png"} & _products(run_id)
     assert tasks.aggregate.apply(args=(run_id,)).get() == "succeeded"
     rec = tasks.store().get(run_id)
     assert rec["status"] == "succeeded"
