@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, Worker, free_port, make_client, service_env, wait_status
+from conftest import Worker, free_port, make_client, service_env, wait_status
 
 PASSWORD = uuid.uuid4().hex
 

@@ -56,13 +56,12 @@ costliest possible evaluation stays within it. Front re-evaluations come on top 
 
 from __future__ import annotations
 
-import copy
 import itertools
 import json
 import math
 import os
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -363,7 +362,7 @@ class Optimizer:
         return list(self._evals[trial.number]["g"])
 
     def _sampler(self, index: int):
-        optuna = _optuna()
+        _optuna()  # imported with its logging quieted before the sampler is made
         seed = int(np.random.SeedSequence([self.seed, index]).generate_state(1)[0])
         cf = self._constraints_func if self.constraints else None
         with warnings.catch_warnings():

@@ -373,7 +373,7 @@ def submit_study(request: Request, response: Response, body: StudyRequest, setti
     except ValueError as exc:  # a sampler's own check (SALib / scipy)
         raise ProblemException(422, f"design: {exc}", kind="invalid-study", title="Invalid study",
                                errors=[{"field": "design", "message": str(exc)}]) from None
-    cost = check_study_cost(spec, design, settings)
+    check_study_cost(spec, design, settings)  # 422 / 429 when the study is over its budgets
     ss = _ss(st, settings)
     if spec.design.type == "optimize":
         sd = spec.to_dict()
