@@ -448,33 +448,13 @@ def propagate_swarm(state, rover_ids, n_steps, dt, out_every, scheme,
 
 
 @nb.njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def propagate_swarm_from(state, rover_ids, step0, n_steps, dt, out_every, scheme,
+def _propagate_rovers(state, rover_ids, step0, n_steps, dt, out_every, scheme,
                          k_area_over_m, g, mu, radius,
                          height, tgeom, fields, cgeom, inv_scale_height,
                          ls_tab, ut_tab, table_dt, gp, vp, climate_every,
                          out_lat, out_lon):
-    """Advance every rover ``n_steps[r]`` steps of ``dt`` [s] from its ``state`` row, its first
-    step being global step ``step0[r]``.
-
-    Resumable: a rover's life may be cut into slices (successive calls, each continuing from
-    the state the previous one left) with the same numbers bit for bit, provided every slice
-    starts at a multiple of ``climate_every`` and of ``out_every`` steps (the held climate
-    sample, the cos/sin of the latitude and the density carried from the last multiple of both,
-    and the output countdown are not part of ``state``). The service slices long lives so the Python side can renew its lease and
-    check deadlines between slices.
-
-    state : (n, N_STATE) float64, updated in place (columns S_*): position [deg], velocity
-        [m/s], distance [m], moving time [s], max speed [m/s], elapsed time [s], distance in the
-        current local sol [m], propulsion energy [J], arrived flag, previous local time [h],
-        wind-perturbation states (fast and day-to-day Ornstein-Uhlenbeck, unit variance),
-        first arrival time at the target [s] (-1: never), time braked [s].
-    rover_ids : (n,) global rover indices (key of the counter-based random streams).
-    gp, vp : guidance and variability parameter vectors (layouts G_* and V_*).
-    climate_every : the climate (wind, density, SD) is sampled every this many steps and held
-        in between (the grids resolve hours and ~100 km; a rover moves metres per step).
-    out_lat, out_lon : (n, n_out) float32, trajectory every ``out_every`` steps; column k
-        holds the position at t = k out_every dt. Columns past a rover's life are untouched.
-    """
+    """:func:`propagate_swarm_from` rover by rover (each rover its whole slice in turn): the
+    guided runs, whose per-step control laws branch and call trigonometric functions."""
     n = state.shape[0]
     guided = gp[G_ACTIVE] != 0.0
     varied = vp[V_ON] != 0.0
@@ -735,6 +715,659 @@ def propagate_swarm_from(state, rover_ids, step0, n_steps, dt, out_every, scheme
         state[r, S_XV_D] = xvd
         state[r, S_ARRIVAL_T] = t_arr
         state[r, S_BRAKED] = braked
+
+
+# ---------------------------------------------------------------- swarm propagation in SIMD blocks
+LANES = 8  # rovers stepped together, one per SIMD lane (8 doubles: one AVX-512 register)
+# block field rows
+(F_LAT, F_LON, F_VE, F_VN, F_DIST, F_MOV, F_VMAX, F_T, F_COS, F_SIN, F_WE, F_WN, F_RHOR, F_HR,
+ F_FI, F_TI, F_TJ, F_CI, F_CJ, F_ACT, F_FLAG,
+ F_H00, F_H01, F_H10, F_H11, F_C00, F_C01, F_C10, F_C11, F_R00, F_R01, F_R10, F_R11,
+ F_FRESH, F_GUST, F_WEM, F_WNM, F_LNR, F_SU, F_SV, F_XUF, F_XVF, F_XUD, F_XVD, F_GK,
+ F_KS, F_KT, F_KY, F_KX, F_S1, F_T1, F_Y1, F_X1, F_WS, F_WT, F_WY, F_WX, F_NG, F_LS, F_UT, F_U1, F_U2, F_U3, F_U4) = range(64)
+F_CB = 64  # 80 rows: climate corners (corner, time corner, channel)
+NF = F_CB + 80
+
+_LOG2E = 1.4426950408889634
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_POW2 = np.array([2.0 ** k for k in range(-1022, 1024)])
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _vexp(x):
+    """exp(x) without a libm call (vectorisable): 2^n exp(r), |r| <= ln2 / 2, Taylor to r^13."""
+    x = min(max(x, -700.0), 700.0)
+    nf = math.floor(x * _LOG2E + 0.5)
+    r = (x - nf * _LN2_HI) - nf * _LN2_LO
+    p = 1.0 + r * (1.0 + r * (1.0 / 2 + r * (1.0 / 6 + r * (1.0 / 24 + r * (1.0 / 120 + r * (1.0 / 720 + r * (
+        1.0 / 5040 + r * (1.0 / 40320 + r * (1.0 / 362880 + r * (1.0 / 3628800 + r * (1.0 / 39916800 + r * (
+            1.0 / 479001600 + r * (1.0 / 6227020800.0)))))))))))))
+    return p * _POW2[int(nf) + 1022]
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _vlog_unit(u):
+    """ln(u) for u in [2^-64, 1] without a libm call (vectorisable)."""
+    m = u
+    e = 0.0
+    c = m < 2.0 ** -32
+    m = m * 2.0 ** 32 if c else m
+    e = e - 32.0 if c else e
+    c = m < 2.0 ** -16
+    m = m * 2.0 ** 16 if c else m
+    e = e - 16.0 if c else e
+    c = m < 2.0 ** -8
+    m = m * 2.0 ** 8 if c else m
+    e = e - 8.0 if c else e
+    c = m < 2.0 ** -4
+    m = m * 2.0 ** 4 if c else m
+    e = e - 4.0 if c else e
+    c = m < 0.25
+    m = m * 4.0 if c else m
+    e = e - 2.0 if c else e
+    c = m < 0.5
+    m = m * 2.0 if c else m
+    e = e - 1.0 if c else e
+    c = m < 0.7071067811865476
+    m = m * 2.0 if c else m
+    e = e - 1.0 if c else e
+    s = (m - 1.0) / (m + 1.0)
+    z = s * s
+    p = 1.0 + z * (1.0 / 3 + z * (1.0 / 5 + z * (1.0 / 7 + z * (1.0 / 9 + z * (1.0 / 11 + z * (
+        1.0 / 13 + z * (1.0 / 15 + z * (1.0 / 17 + z * (1.0 / 19 + z * (1.0 / 21))))))))))
+    return e * _LN2_HI + (e * _LN2_LO + 2.0 * s * p)
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _vsincos_2pi(u):
+    """(cos 2 pi u, sin 2 pi u) without a libm call (vectorisable)."""
+    a = u - math.floor(u + 0.5)
+    a4 = 4.0 * a
+    q = math.floor(a4 + 0.5)
+    th = (a4 - q) * (0.5 * math.pi)
+    z = th * th
+    sn = th * (1.0 - z * (1.0 / 6 - z * (1.0 / 120 - z * (1.0 / 5040 - z * (1.0 / 362880 - z * (
+        1.0 / 39916800 - z * (1.0 / 6227020800.0 - z * (1.0 / 1307674368000.0 - z * (1.0 / 355687428096000.0)))))))))
+    cs = 1.0 - z * (0.5 - z * (1.0 / 24 - z * (1.0 / 720 - z * (1.0 / 40320 - z * (1.0 / 3628800 - z * (
+        1.0 / 479001600 - z * (1.0 / 87178291200.0 - z * (1.0 / 20922789888000.0))))))))
+    qm = q - 4.0 * math.floor(q * 0.25)
+    c1 = -sn if qm == 1.0 else (-cs if qm == 2.0 else sn)
+    s1 = cs if qm == 1.0 else (-sn if qm == 2.0 else -cs)
+    return (cs if qm == 0.0 else c1), (sn if qm == 0.0 else s1)
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _vaxis(x, x0, inv_dx, n, cyclic):
+    """:func:`_axis` with float indices (vectorisable)."""
+    if n == 1:
+        return 0.0, 0.0, 0.0
+    nf = float(n)
+    f = (x - x0) * inv_dx
+    if cyclic:
+        f = f - math.floor(f / nf) * nf
+        i0 = min(max(math.floor(f), 0.0), nf - 1.0)
+        i1 = i0 + 1.0
+        i1 = 0.0 if i1 == nf else i1
+        return i0, i1, f - i0
+    i0 = min(max(math.floor(f), 0.0), nf - 2.0)
+    w = f - i0
+    w = 0.0 if f <= 0.0 else w
+    w = 1.0 if f >= nf - 1.0 else w
+    return i0, i0 + 1.0, w
+
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _load_cell(b, l, height, nlat, nlon):
+    h00, h01, h10, h11, c00, c01, c10, c11, r00, r01, r10, r11 = _terrain_cell(
+        height, int(b[F_CI * LANES + l]), int(b[F_CJ * LANES + l]), nlat, nlon)
+    b[F_H00 * LANES + l] = h00
+    b[F_H01 * LANES + l] = h01
+    b[F_H10 * LANES + l] = h10
+    b[F_H11 * LANES + l] = h11
+    b[F_C00 * LANES + l] = c00
+    b[F_C01 * LANES + l] = c01
+    b[F_C10 * LANES + l] = c10
+    b[F_C11 * LANES + l] = c11
+    b[F_R00 * LANES + l] = r00
+    b[F_R01 * LANES + l] = r01
+    b[F_R10 * LANES + l] = r10
+    b[F_R11 * LANES + l] = r11
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _locate_lane(b, l, lat0, inv_dlat, lon0, inv_dlon, nlat, nlon):
+    """fi (clamped), ti, tj, ci, cj of lane l (floats)."""
+    fi = (b[F_LAT * LANES + l] - lat0) * inv_dlat
+    fi = min(max(fi, 0.0), nlat - 1.0)
+    i0 = min(math.floor(fi), max(nlat - 2.0, 0.0))
+    fj = (b[F_LON * LANES + l] - lon0) * inv_dlon
+    jf = math.floor(fj)
+    tj = fj - jf
+    jf = jf + nlon if jf < 0.0 else (jf - nlon if jf >= nlon else jf)
+    b[F_FI * LANES + l] = fi
+    b[F_TI * LANES + l] = fi - i0
+    b[F_TJ * LANES + l] = tj
+    b[F_CI * LANES + l] = i0
+    b[F_CJ * LANES + l] = jf
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _vtable(table, t, inv_tdt):
+    x = t * inv_tdt
+    k = min(int(x), table.shape[0] - 2)
+    f = x - k
+    return table[k] + f * (table[k + 1] - table[k])
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _clim_axes_block(b, cgeom, ny, nx, ns, nt):
+    """Climate axes of every lane (vector); lanes with a fresh sample get their weights and
+    keys; returns how many of them left their cell/time bin (F_NG = 1)."""
+    nng = 0
+    for l in range(LANES):
+        ls = b[F_LS * LANES + l]
+        ut = b[F_UT * LANES + l]
+        s0, s1, ws = _vaxis(ls, cgeom[0], cgeom[1], ns, True)
+        t0, t1, wt = _vaxis(ut, cgeom[2], cgeom[3], nt, True)
+        y0, y1, wy = _vaxis(b[F_LAT * LANES + l], cgeom[4], cgeom[5], ny, False)
+        x0, x1, wx = _vaxis(b[F_LON * LANES + l], cgeom[6], cgeom[7], nx, True)
+        fr = b[F_FRESH * LANES + l] != 0.0
+        ng = fr and (s0 != b[F_KS * LANES + l] or t0 != b[F_KT * LANES + l] or y0 != b[F_KY * LANES + l] or x0 != b[F_KX * LANES + l])
+        if fr:
+            b[F_KS * LANES + l] = s0
+            b[F_KT * LANES + l] = t0
+            b[F_KY * LANES + l] = y0
+            b[F_KX * LANES + l] = x0
+            b[F_S1 * LANES + l] = s1
+            b[F_T1 * LANES + l] = t1
+            b[F_Y1 * LANES + l] = y1
+            b[F_X1 * LANES + l] = x1
+            b[F_WS * LANES + l] = ws
+            b[F_WT * LANES + l] = wt
+            b[F_WY * LANES + l] = wy
+            b[F_WX * LANES + l] = wx
+        b[F_NG * LANES + l] = 1.0 if ng else 0.0
+        nng += 1 if ng else 0
+    return nng
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _clim_gather_lane(b, l, fields, n_ch):
+    s0 = int(b[F_KS * LANES + l])
+    s1 = int(b[F_S1 * LANES + l])
+    t0 = int(b[F_KT * LANES + l])
+    t1 = int(b[F_T1 * LANES + l])
+    y0 = int(b[F_KY * LANES + l])
+    y1 = int(b[F_Y1 * LANES + l])
+    x0 = int(b[F_KX * LANES + l])
+    x1 = int(b[F_X1 * LANES + l])
+    for c in range(4):
+        yc = y1 if c & 2 else y0
+        xc = x1 if c & 1 else x0
+        for ch in range(n_ch):
+            b[F_CB * LANES + ((c * 4 + 0) * 5 + ch) * LANES + l] = fields[yc, xc, s0, t0, ch]
+            b[F_CB * LANES + ((c * 4 + 1) * 5 + ch) * LANES + l] = fields[yc, xc, s0, t1, ch]
+            b[F_CB * LANES + ((c * 4 + 2) * 5 + ch) * LANES + l] = fields[yc, xc, s1, t0, ch]
+            b[F_CB * LANES + ((c * 4 + 3) * 5 + ch) * LANES + l] = fields[yc, xc, s1, t1, ch]
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _chan(b, ch, l, w00, w01, w10, w11, wc0, wc1, wc2, wc3):
+    a = 0.0
+    a += wc0 * (w00 * b[F_CB * LANES + (0 * 5 + ch) * LANES + l] + w01 * b[F_CB * LANES + (1 * 5 + ch) * LANES + l]
+                + w10 * b[F_CB * LANES + (2 * 5 + ch) * LANES + l] + w11 * b[F_CB * LANES + (3 * 5 + ch) * LANES + l])
+    a += wc1 * (w00 * b[F_CB * LANES + (4 * 5 + ch) * LANES + l] + w01 * b[F_CB * LANES + (5 * 5 + ch) * LANES + l]
+                + w10 * b[F_CB * LANES + (6 * 5 + ch) * LANES + l] + w11 * b[F_CB * LANES + (7 * 5 + ch) * LANES + l])
+    a += wc2 * (w00 * b[F_CB * LANES + (8 * 5 + ch) * LANES + l] + w01 * b[F_CB * LANES + (9 * 5 + ch) * LANES + l]
+                + w10 * b[F_CB * LANES + (10 * 5 + ch) * LANES + l] + w11 * b[F_CB * LANES + (11 * 5 + ch) * LANES + l])
+    a += wc3 * (w00 * b[F_CB * LANES + (12 * 5 + ch) * LANES + l] + w01 * b[F_CB * LANES + (13 * 5 + ch) * LANES + l]
+                + w10 * b[F_CB * LANES + (14 * 5 + ch) * LANES + l] + w11 * b[F_CB * LANES + (15 * 5 + ch) * LANES + l])
+    return a
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _clim_combine_block(b, with_sd, fac, const_ground, inv_scale_height):
+    for l in range(LANES):
+        ws = b[F_WS * LANES + l]
+        wt = b[F_WT * LANES + l]
+        wy = b[F_WY * LANES + l]
+        wx = b[F_WX * LANES + l]
+        w00 = (1.0 - ws) * (1.0 - wt)
+        w01 = (1.0 - ws) * wt
+        w10 = ws * (1.0 - wt)
+        w11 = ws * wt
+        wc0 = (1.0 - wy) * (1.0 - wx)
+        wc1 = (1.0 - wy) * wx
+        wc2 = wy * (1.0 - wx)
+        wc3 = wy * wx
+        u = _chan(b, 0, l, w00, w01, w10, w11, wc0, wc1, wc2, wc3)
+        v = _chan(b, 1, l, w00, w01, w10, w11, wc0, wc1, wc2, wc3)
+        q = _chan(b, 2, l, w00, w01, w10, w11, wc0, wc1, wc2, wc3)
+        if with_sd:
+            su = _chan(b, 3, l, w00, w01, w10, w11, wc0, wc1, wc2, wc3)
+            sv = _chan(b, 4, l, w00, w01, w10, w11, wc0, wc1, wc2, wc3)
+        else:
+            su = 0.0
+            sv = 0.0
+        if const_ground:
+            h = 0.0
+        else:
+            ti = b[F_TI * LANES + l]
+            tj = b[F_TJ * LANES + l]
+            h = ((1.0 - ti) * (1.0 - tj) * b[F_H00 * LANES + l] + (1.0 - ti) * tj * b[F_H01 * LANES + l]
+                 + ti * (1.0 - tj) * b[F_H10 * LANES + l] + ti * tj * b[F_H11 * LANES + l])
+        rho = _vexp(q - h * inv_scale_height)
+        if b[F_FRESH * LANES + l] != 0.0:
+            b[F_WEM * LANES + l] = fac * u
+            b[F_WNM * LANES + l] = fac * v
+            b[F_LNR * LANES + l] = q
+            b[F_SU * LANES + l] = fac * su
+            b[F_SV * LANES + l] = fac * sv
+            b[F_HR * LANES + l] = h
+            b[F_RHOR * LANES + l] = rho
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _gust_block(b, rids, seed, af, bf, ad, bd):
+    for l in range(LANES):
+        r1 = math.sqrt(-2.0 * _vlog_unit(b[F_U1 * LANES + l]))
+        c1, s1 = _vsincos_2pi(b[F_U2 * LANES + l])
+        r2 = math.sqrt(-2.0 * _vlog_unit(b[F_U3 * LANES + l]))
+        c2, s2 = _vsincos_2pi(b[F_U4 * LANES + l])
+        n1 = r1 * c1
+        n2 = r1 * s1
+        n3 = r2 * c2
+        n4 = r2 * s2
+        st0 = b[F_GK * LANES + l] == 0.0
+        xuf = n1 if st0 else af * b[F_XUF * LANES + l] + bf * n1
+        xvf = n2 if st0 else af * b[F_XVF * LANES + l] + bf * n2
+        xud = n3 if st0 else ad * b[F_XUD * LANES + l] + bd * n3
+        xvd = n4 if st0 else ad * b[F_XVD * LANES + l] + bd * n4
+        if b[F_GUST * LANES + l] != 0.0:
+            b[F_XUF * LANES + l] = xuf
+            b[F_XVF * LANES + l] = xvf
+            b[F_XUD * LANES + l] = xud
+            b[F_XVD * LANES + l] = xvd
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _wind_block(b, varied, gscale, cf, cd):
+    for l in range(LANES):
+        we = b[F_WEM * LANES + l]
+        wn = b[F_WNM * LANES + l]
+        if varied:
+            we += gscale * b[F_SU * LANES + l] * (cf * b[F_XUF * LANES + l] + cd * b[F_XUD * LANES + l])
+            wn += gscale * b[F_SV * LANES + l] * (cf * b[F_XVF * LANES + l] + cd * b[F_XVD * LANES + l])
+        b[F_WE * LANES + l] = we
+        b[F_WN * LANES + l] = wn
+
+
+@nb.njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+def _propagate_blocks(state, rover_ids, step0, n_steps, dt, out_every, scheme,
+                    k_area_over_m, g, mu, radius,
+                    height, tgeom, fields, cgeom, inv_scale_height,
+                    ls_tab, ut_tab, table_dt, gp, vp, climate_every,
+                    out_lat, out_lon):
+    n = state.shape[0]
+    varied = vp[V_ON] != 0.0
+    seed = np.int64(vp[V_SEED])
+    every = max(np.int64(vp[V_EVERY]), 1)
+    n_ch = 5 if varied else 3
+    nlat = height.shape[0]
+    nlon = height.shape[1]
+    const_ground = tgeom[4] != 0.0
+    inv_dlat = 1.0 / tgeom[1]
+    inv_dlon = 1.0 / tgeom[3]
+    kx = 1.0 / (tgeom[3] * DEG * radius)
+    ky = 1.0 / (tgeom[1] * DEG * radius)
+    deg_per_m = 360.0 / (2.0 * math.pi * radius)
+    dpm_deg = deg_per_m * DEG
+    af = vp[V_A_FAST]
+    ad = vp[V_A_DAY]
+    bf = math.sqrt(1.0 - af * af)
+    bd = math.sqrt(1.0 - ad * ad)
+    gscale = vp[V_SCALE]
+    cf = math.sqrt(1.0 - vp[V_FRAC_DAY])
+    cd = math.sqrt(vp[V_FRAC_DAY])
+    a_, b_ = climate_every, out_every
+    while b_:
+        a_, b_ = b_, a_ % b_
+    sync_every = climate_every // a_ * out_every
+    # inverse east spacing factor of the polar rows (the grid holds no data closer to the pole)
+    inv_ct_lo = 1.0 / max(math.cos((tgeom[0] + 0.0 * tgeom[1]) * DEG), COSLAT_FLOOR)
+    inv_ct_hi = 1.0 / max(math.cos((tgeom[0] + (nlat - 1.0) * tgeom[1]) * DEG), COSLAT_FLOOR)
+    fi_top = nlat - 1.0
+    sae_c = tgeom[5]
+    san_c = tgeom[6]
+    cb_c = tgeom[7]
+    a_fric_dt = g * mu * dt
+    euler = scheme == EULER
+    lat0g = tgeom[0]
+    lon0g = tgeom[2]
+    order = np.argsort(n_steps, kind="mergesort")
+    inv_tdt = 1.0 / table_dt
+    cny, cnx, cns, cnt = fields.shape[0], fields.shape[1], fields.shape[2], fields.shape[3]
+    nblk = (n + LANES - 1) // LANES
+    for bk in nb.prange(nblk):
+        b = np.zeros(NF * LANES)
+        lane_r = np.full(LANES, -1, dtype=np.int64)
+        nst = np.zeros(LANES, dtype=np.int64)
+        i0s = np.zeros(LANES, dtype=np.int64)
+        nx_clim = np.zeros(LANES, dtype=np.int64)
+        nx_gust = np.zeros(LANES, dtype=np.int64)
+        nx_sync = np.zeros(LANES, dtype=np.int64)
+        nx_out = np.zeros(LANES, dtype=np.int64)
+        kcol = np.zeros(LANES, dtype=np.int64)
+        rids = np.zeros(LANES, dtype=np.int64)
+        big = np.int64(1) << 62
+        max_n = 0
+        for l in range(LANES):
+            q = bk * LANES + l
+            if q < n:
+                r = order[q]
+                lane_r[l] = r
+                nst[l] = n_steps[r]
+                max_n = max(max_n, n_steps[r])
+                i0 = step0[r]
+                i0s[l] = i0
+                b[F_LAT * LANES + l] = state[r, S_LAT]
+                b[F_LON * LANES + l] = state[r, S_LON]
+                b[F_VE * LANES + l] = state[r, S_VE]
+                b[F_VN * LANES + l] = state[r, S_VN]
+                b[F_DIST * LANES + l] = state[r, S_DIST]
+                b[F_MOV * LANES + l] = state[r, S_MOVING]
+                b[F_VMAX * LANES + l] = state[r, S_VMAX]
+                b[F_T * LANES + l] = state[r, S_TIME]
+                rids[l] = rover_ids[r]
+                b[F_XUF * LANES + l] = state[r, S_XU_F]
+                b[F_XVF * LANES + l] = state[r, S_XV_F]
+                b[F_XUD * LANES + l] = state[r, S_XU_D]
+                b[F_XVD * LANES + l] = state[r, S_XV_D]
+                if i0 == 0:
+                    out_lat[r, 0] = b[F_LAT * LANES + l]
+                    out_lon[r, 0] = b[F_LON * LANES + l]
+                kcol[l] = i0 // out_every
+                nx_out[l] = out_every - i0 % out_every  # record after step nx_out - 1
+                nx_gust[l] = (every - i0 % every) % every if varied else big
+                nx_clim[l] = 0
+                nx_sync[l] = 0
+                b[F_ACT * LANES + l] = 1.0 if n_steps[r] > 0 else 0.0
+            else:
+                nx_out[l] = big
+                nx_gust[l] = big
+                nx_clim[l] = 0
+                nx_sync[l] = 0
+                b[F_ACT * LANES + l] = 0.0
+            b[F_RHOR * LANES + l] = 0.01
+            b[F_KS * LANES + l] = -1.0
+            _locate_lane(b, l, lat0g, inv_dlat, lon0g, inv_dlon, nlat, nlon)
+            _load_cell(b, l, height, nlat, nlon)
+        for l in range(LANES):
+            if nst[l] == 0:
+                nx_out[l] = big
+                nx_gust[l] = big
+        nx_pre = 0
+        nx_post = 0
+        for i in range(max_n):
+            if i == nx_pre:  # ------------------------------------------------ pre-step events
+                nx_pre = big
+                any_fr = False
+                any_gu = False
+                for l in range(LANES):
+                    if nx_sync[l] == i:
+                        la = b[F_LAT * LANES + l]
+                        b[F_COS * LANES + l] = math.cos(la * DEG)
+                        b[F_SIN * LANES + l] = math.sin(la * DEG)
+                        nx_sync[l] = i + sync_every - (i0s[l] + i) % sync_every
+                    fr = nx_clim[l] == i
+                    gu = nx_gust[l] == i
+                    b[F_FRESH * LANES + l] = 1.0 if fr else 0.0
+                    b[F_GUST * LANES + l] = 1.0 if gu else 0.0
+                    if fr:
+                        nx_clim[l] = i + climate_every
+                        any_fr = True
+                        t = b[F_T * LANES + l]
+                        b[F_LS * LANES + l] = _vtable(ls_tab, t, inv_tdt)
+                        b[F_UT * LANES + l] = _vtable(ut_tab, t, inv_tdt)
+                    if gu:
+                        gk = (i0s[l] + i) // every
+                        b[F_GK * LANES + l] = gk
+                        b[F_U1 * LANES + l] = counter_uniform(seed, rids[l], gk, 0)
+                        b[F_U2 * LANES + l] = counter_uniform(seed, rids[l], gk, 1)
+                        b[F_U3 * LANES + l] = counter_uniform(seed, rids[l], gk, 2)
+                        b[F_U4 * LANES + l] = counter_uniform(seed, rids[l], gk, 3)
+                        nx_gust[l] = i + every
+                        any_gu = True
+                    if nst[l] > i:
+                        nx_pre = min(nx_pre, nx_sync[l], nx_clim[l], nx_gust[l])
+                if any_fr:
+                    if _clim_axes_block(b, cgeom, cny, cnx, cns, cnt) > 0:
+                        for l in range(LANES):
+                            if b[F_NG * LANES + l] != 0.0:
+                                _clim_gather_lane(b, l, fields, n_ch)
+                    _clim_combine_block(b, varied, cgeom[8], const_ground, inv_scale_height)
+                if any_gu:
+                    _gust_block(b, rids, seed, af, bf, ad, bd)
+                if any_fr or any_gu:
+                    _wind_block(b, varied, gscale, cf, cd)
+            # ---------------------------------------------------------------- the vector step
+            nflag = 0
+            for l in range(LANES):
+                lat = b[F_LAT * LANES + l]
+                lon = b[F_LON * LANES + l]
+                ve = b[F_VE * LANES + l]
+                vn = b[F_VN * LANES + l]
+                coslat = b[F_COS * LANES + l]
+                sinlat = b[F_SIN * LANES + l]
+                inv_c = 1.0 / max(coslat, COSLAT_FLOOR)
+                if const_ground:
+                    sae = sae_c
+                    san = san_c
+                    cb = cb_c
+                    x = 0.0
+                else:
+                    fi = b[F_FI * LANES + l]
+                    ti = b[F_TI * LANES + l]
+                    tj = b[F_TJ * LANES + l]
+                    inv_ct = inv_c if fi > 0.0 else inv_ct_lo
+                    inv_ct = inv_ct if fi < fi_top else inv_ct_hi
+                    w00 = (1.0 - ti) * (1.0 - tj)
+                    w01 = (1.0 - ti) * tj
+                    w10 = ti * (1.0 - tj)
+                    w11 = ti * tj
+                    h = w00 * b[F_H00 * LANES + l] + w01 * b[F_H01 * LANES + l] + w10 * b[F_H10 * LANES + l] + w11 * b[F_H11 * LANES + l]
+                    dh_di = w00 * b[F_R00 * LANES + l] + w01 * b[F_R01 * LANES + l] + w10 * b[F_R10 * LANES + l] + w11 * b[F_R11 * LANES + l]
+                    dh_dj = w00 * b[F_C00 * LANES + l] + w01 * b[F_C01 * LANES + l] + w10 * b[F_C10 * LANES + l] + w11 * b[F_C11 * LANES + l]
+                    gx = dh_dj * kx * inv_ct
+                    gy = dh_di * ky
+                    ie = 1.0 / math.sqrt(1.0 + gx * gx)
+                    inn = 1.0 / math.sqrt(1.0 + gy * gy)
+                    sae = -gx * ie
+                    san = -gy * inn
+                    cb = ie * inn
+                    x = (b[F_HR * LANES + l] - h) * inv_scale_height
+                rho = b[F_RHOR * LANES + l] * (1.0 + x * (1.0 + x * (0.5 + x * (1.0 / 6.0 + x * (
+                    1.0 / 24.0 + x * (1.0 / 120.0 + x * (1.0 / 720.0)))))))
+                we = b[F_WE * LANES + l]
+                wn = b[F_WN * LANES + l]
+                a_e = g * sae
+                a_n = g * san
+                due = we - ve
+                dun = wn - vn
+                c = k_area_over_m * rho * math.sqrt(due * due + dun * dun)
+                a_f = a_fric_dt * cb
+                if euler:
+                    v0e = ve + (c * due + a_e) * dt
+                    v0n = vn + (c * dun + a_n) * dt
+                    s0 = math.sqrt(v0e * v0e + v0n * v0n)
+                    v1 = s0 - a_f
+                    ok = v1 > 0.0
+                    f = v1 / s0 if ok else 0.0
+                    ve1 = v0e * f
+                    vn1 = v0n * f
+                    speed = v1 if ok else 0.0
+                    de = ve1 * dt
+                    dn = vn1 * dt
+                    ds = speed * dt
+                else:
+                    cdt = c * dt
+                    pe = ve + cdt * we + a_e * dt
+                    pn = vn + cdt * wn + a_n * dt
+                    sp = math.sqrt(pe * pe + pn * pn)
+                    s1 = sp - a_f
+                    ok = s1 > 0.0
+                    f = s1 / (sp * (1.0 + cdt)) if ok else 0.0
+                    ve1 = pe * f
+                    vn1 = pn * f
+                    speed = s1 / (1.0 + cdt) if ok else 0.0
+                    de = 0.5 * (ve + ve1) * dt
+                    dn = 0.5 * (vn + vn1) * dt
+                    ds = math.sqrt(de * de + dn * dn)
+                act = b[F_ACT * LANES + l] != 0.0
+                good = speed < SPEED_DIVERGED_MS
+                commit = act and good
+                # position (pole crossing by reflection)
+                lat_n = lat + dn * deg_per_m
+                lon_n = lon + de * deg_per_m * inv_c
+                over = lat_n > 90.0
+                under = lat_n < -90.0
+                pole = over or under
+                lat_n = (180.0 - lat_n) if over else lat_n
+                lat_n = (-180.0 - lat_n) if under else lat_n
+                lon_n = lon_n + 180.0 if pole else lon_n
+                ve2 = -ve1 if pole else ve1
+                vn2 = -vn1 if pole else vn1
+                lon_n = lon_n - 360.0 if lon_n >= 360.0 else lon_n
+                lon_n = lon_n + 360.0 if lon_n < 0.0 else lon_n
+                odd = not (0.0 <= lon_n < 360.0)
+                d = dn * dpm_deg
+                d2 = d * d
+                cosd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
+                sind = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
+                c_n = coslat * cosd - sinlat * sind
+                s_n = sinlat * cosd + coslat * sind
+                # the cell of the new position
+                fi = (lat_n - lat0g) * inv_dlat
+                fi = min(max(fi, 0.0), fi_top)
+                i0f = min(math.floor(fi), max(nlat - 2.0, 0.0))
+                fj = (lon_n - lon0g) * inv_dlon
+                jf = math.floor(fj)
+                tj = fj - jf
+                jf = jf + nlon if jf < 0.0 else jf
+                jf = jf - nlon if jf >= nlon else jf
+                newcell = (i0f != b[F_CI * LANES + l]) or (jf != b[F_CJ * LANES + l])
+                flag = (0 if good else 1) + (2 if pole else 0) + (4 if odd else 0) + (8 if newcell else 0)
+                flag = flag if commit else (flag & 1 if act else 0)
+                nflag += flag
+                if commit:
+                    b[F_LAT * LANES + l] = lat_n
+                    b[F_LON * LANES + l] = lon_n
+                    b[F_VE * LANES + l] = ve2
+                    b[F_VN * LANES + l] = vn2
+                    b[F_COS * LANES + l] = c_n
+                    b[F_SIN * LANES + l] = s_n
+                    b[F_FI * LANES + l] = fi
+                    b[F_TI * LANES + l] = fi - i0f
+                    b[F_TJ * LANES + l] = tj
+                    b[F_T * LANES + l] += dt
+                    b[F_DIST * LANES + l] += ds
+                    b[F_MOV * LANES + l] += dt if speed > 0.0 else 0.0
+                    b[F_VMAX * LANES + l] = max(b[F_VMAX * LANES + l], speed)
+                b[F_FLAG * LANES + l] = flag
+            if nflag != 0:  # ------------------------------------------------- rare lane fix-ups
+                for l in range(LANES):
+                    fl = int(b[F_FLAG * LANES + l])
+                    if fl == 0:
+                        continue
+                    if fl & 1:
+                        b[F_VMAX * LANES + l] = math.inf
+                        b[F_ACT * LANES + l] = 0.0
+                        nst[l] = i  # its life ends here
+                        continue
+                    if fl & 4:
+                        b[F_LON * LANES + l] = b[F_LON * LANES + l] % 360.0
+                    if fl & 6:
+                        la = b[F_LAT * LANES + l]
+                        b[F_COS * LANES + l] = math.cos(la * DEG)
+                        b[F_SIN * LANES + l] = math.sin(la * DEG)
+                    if fl & 12:
+                        ci = b[F_CI * LANES + l]
+                        cj = b[F_CJ * LANES + l]
+                        _locate_lane(b, l, lat0g, inv_dlat, lon0g, inv_dlon, nlat, nlon)
+                        if b[F_CI * LANES + l] != ci or b[F_CJ * LANES + l] != cj:
+                            _load_cell(b, l, height, nlat, nlon)
+            # ---------------------------------------------------------------- outputs, ends
+            if i + 1 < nx_post:
+                continue
+            nx_post = big
+            for l in range(LANES):
+                if nx_out[l] == i + 1 and nst[l] > i:
+                    nx_out[l] += out_every
+                    kcol[l] += 1
+                    r = lane_r[l]
+                    if kcol[l] < out_lat.shape[1]:
+                        out_lat[r, kcol[l]] = b[F_LAT * LANES + l]
+                        out_lon[r, kcol[l]] = b[F_LON * LANES + l]
+                if nst[l] == i + 1:
+                    b[F_ACT * LANES + l] = 0.0
+                if nst[l] > i + 1:
+                    nx_post = min(nx_post, nx_out[l], nst[l])
+        for l in range(LANES):
+            r = lane_r[l]
+            if r < 0:
+                continue
+            state[r, S_LAT] = b[F_LAT * LANES + l]
+            state[r, S_LON] = b[F_LON * LANES + l]
+            state[r, S_VE] = b[F_VE * LANES + l]
+            state[r, S_VN] = b[F_VN * LANES + l]
+            state[r, S_DIST] = b[F_DIST * LANES + l]
+            state[r, S_MOVING] = b[F_MOV * LANES + l]
+            state[r, S_VMAX] = b[F_VMAX * LANES + l]
+            state[r, S_TIME] = b[F_T * LANES + l]
+            state[r, S_XU_F] = b[F_XUF * LANES + l]
+            state[r, S_XV_F] = b[F_XVF * LANES + l]
+            state[r, S_XU_D] = b[F_XUD * LANES + l]
+            state[r, S_XV_D] = b[F_XVD * LANES + l]
+
+
+@nb.njit(cache=True)
+def propagate_swarm_from(state, rover_ids, step0, n_steps, dt, out_every, scheme,
+                         k_area_over_m, g, mu, radius,
+                         height, tgeom, fields, cgeom, inv_scale_height,
+                         ls_tab, ut_tab, table_dt, gp, vp, climate_every,
+                         out_lat, out_lon):
+    """Advance every rover ``n_steps[r]`` steps of ``dt`` [s] from its ``state`` row, its first
+    step being global step ``step0[r]``.
+
+    Resumable: a rover's life may be cut into slices (successive calls, each continuing from
+    the state the previous one left) with the same numbers bit for bit, provided every slice
+    starts at a multiple of ``climate_every`` and of ``out_every`` steps (the held climate
+    sample, the cos/sin of the latitude and the density carried from the last multiple of both,
+    and the output countdown are not part of ``state``). The service slices long lives so the Python side can renew its lease and
+    check deadlines between slices.
+
+    state : (n, N_STATE) float64, updated in place (columns S_*): position [deg], velocity
+        [m/s], distance [m], moving time [s], max speed [m/s], elapsed time [s], distance in the
+        current local sol [m], propulsion energy [J], arrived flag, previous local time [h],
+        wind-perturbation states (fast and day-to-day Ornstein-Uhlenbeck, unit variance),
+        first arrival time at the target [s] (-1: never), time braked [s].
+    rover_ids : (n,) global rover indices (key of the counter-based random streams).
+    gp, vp : guidance and variability parameter vectors (layouts G_* and V_*).
+    climate_every : the climate (wind, density, SD) is sampled every this many steps and held
+        in between (the grids resolve hours and ~100 km; a rover moves metres per step).
+    out_lat, out_lon : (n, n_out) float32, trajectory every ``out_every`` steps; column k
+        holds the position at t = k out_every dt. Columns past a rover's life are untouched.
+    """
+    if gp[G_ACTIVE] != 0.0:
+        _propagate_rovers(state, rover_ids, step0, n_steps, dt, out_every, scheme, k_area_over_m, g, mu, radius,
+                          height, tgeom, fields, cgeom, inv_scale_height, ls_tab, ut_tab, table_dt, gp, vp,
+                          climate_every, out_lat, out_lon)
+    else:
+        _propagate_blocks(state, rover_ids, step0, n_steps, dt, out_every, scheme, k_area_over_m, g, mu, radius,
+                          height, tgeom, fields, cgeom, inv_scale_height, ls_tab, ut_tab, table_dt, gp, vp,
+                          climate_every, out_lat, out_lon)
 
 
 @nb.njit(cache=True, parallel=True, fastmath=FASTMATH)
