@@ -19,10 +19,9 @@ Behaviour shared by every call:
 * **Retries** with exponential backoff (``backoff_s * 2**attempt``, capped at ``max_backoff_s``,
   jittered) on 429, 502, 503, 504 and connection errors, at most ``retries`` times per call; a
   ``Retry-After`` header is honoured: the client never retries sooner than the server asked.
-* **Idempotency**: every ``POST /v1/runs`` carries an ``Idempotency-Key`` (a uuid4 per logical call,
-  the same on each of its retries), so a retry after a lost response returns the first run instead
-  of starting a second one. ``POST /v1/studies`` has no idempotency support on the server: it is
-  retried only when the request cannot have reached it (connection refused) or was answered 429/503.
+* **Idempotency**: every ``POST /v1/runs`` and ``POST /v1/studies`` carries an ``Idempotency-Key``
+  (a uuid4 per logical call, the same on each of its retries), so a retry after a lost response
+  returns the first run or study instead of starting a second one.
 * **Waiting** for a run long-polls ``GET /v1/runs/{id}?wait_s=``: the server answers as soon as the
   run ends. Studies are polled. ``timeout`` bounds the whole wait [s]; :class:`WaitTimeout` leaves
   the job running on the service.
@@ -394,8 +393,8 @@ class _Core:
     def _op_study_submit(self, spec) -> _Op[Any]:
         StudyStatus, _ = _study_models()
         body = spec.model_dump(mode="json", exclude_unset=True) if isinstance(spec, BaseModel) else dict(spec)
-        # sent for the day the server honours it; today the route ignores it (see the module docstring)
-        resp = yield from self._op_request("POST", "/v1/studies", json=body, ok=(202,), replay_safe=False,
+        # one key for every retry of this call: a retry after a lost response gets the first study
+        resp = yield from self._op_request("POST", "/v1/studies", json=body, ok=(202,), replay_safe=True,
                                            headers={"Idempotency-Key": str(uuid.uuid4())})
         return StudyStatus.model_validate_json(resp.content)
 

@@ -90,8 +90,10 @@ class StudyStore:
     def key(self, study_id: str, *sub: str) -> str:
         return ":".join((self.p, "study", study_id, *sub))
 
-    def create(self, owner: str, spec: dict, n_cases: int) -> tuple[str, str]:
-        sid, token, now = uuid.uuid4().hex, uuid.uuid4().hex, time.time()
+    def create(self, owner: str, spec: dict, n_cases: int, study_id: str | None = None) -> tuple[str, str]:
+        """A queued study record: (id, driver tick token). ``study_id``: an id chosen by the caller
+        (the Idempotency-Key binding is made before the record)."""
+        sid, token, now = study_id or uuid.uuid4().hex, uuid.uuid4().hex, time.time()
         pipe = self.r.pipeline()
         pipe.hset(self.key(sid), mapping={"id": sid, "owner": owner, "status": "queued", "spec": json.dumps(spec),
                                           "n_cases": n_cases, "next_case": 0, "tick": token,

@@ -273,6 +273,31 @@ def test_a_lost_response_is_replayed_not_run_twice(base_url, worker_settings):
     assert rec["id"] == st.id
 
 
+def test_a_lost_study_response_is_replayed_not_started_twice(base_url, worker_settings):
+    spec = {"name": "client-idem", "base": {"mission": {"n_rovers": 2, "duration_sols": 0.5}, "seed": 41},
+            "factors": [{"name": "rover.radius_m", "levels": [2.5, 3.0]}], "design": {"type": "full_factorial"},
+            "responses": ["statistics.distance_km.avg"]}
+    r = redis.Redis.from_url(worker_settings["redis_url"], decode_responses=True)
+    studies = f"{worker_settings['key_prefix']}:studies"
+    proxy = CutOnce(base_url, b"POST /v1/studies ")
+    events: list[RetryEvent] = []
+    try:
+        before = r.zcard(studies)
+        with Client(proxy.url, on_retry=events.append, backoff_s=0.05) as tw:
+            st = tw.study(spec, wait=False)
+        assert proxy.cut.is_set() and len(events) == 1 and events[0].status is None  # a connection error
+        assert r.zcard(studies) == before + 1  # the first attempt started it; the retry got it back
+        key = events[0].idempotency_key
+        assert json.loads(r.get(f"{worker_settings['key_prefix']}:idem:anonymous:study:{key}"))["id"] == st.id
+        # the same key with another spec is refused, naming the reuse
+        other = httpx.post(f"{base_url}/v1/studies", json={**spec, "name": "other"}, headers={"Idempotency-Key": key})
+        assert other.status_code == 422 and other.json()["type"].endswith("idempotency-key-reused")
+        assert r.zcard(studies) == before + 1
+    finally:
+        proxy.close()
+        r.close()
+
+
 def test_a_download_cut_short_leaves_no_file(base_url, tmp_path):
     with Client(base_url) as tw:
         res = tw.run(DOWNLOADED)

@@ -9,11 +9,14 @@ the table are artifacts.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
+import uuid
 from datetime import datetime, timezone
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Path as PathParam, Query, Request, Response
+from fastapi import APIRouter, Header, Path as PathParam, Query, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from ...models import Problem, RunStatus, StudyBaseParameters
@@ -344,10 +347,13 @@ def _status(request: Request, ss: S.StudyStore, rec: dict) -> dict:
 @router.post("", status_code=202, response_model=StudyStatus, summary="Start a trade study",
              responses={**problem_responses(400, 401, 413, 422, 503)})
 def submit_study(request: Request, response: Response, body: StudyRequest, settings: SettingsDep, st: StoreDep,
-                 queue: QueueDep, owner: OwnerDep):
+                 queue: QueueDep, owner: OwnerDep,
+                 idempotency_key: Annotated[str | None, Header(max_length=255, description="replays return the first study")] = None):
     """202 + ``Location``. Factor names, the design and the base parameter set are checked here
     (422 naming the field); a *case* whose values are out of bounds is not rejected: it is
-    recorded as a failed case of the study with its problem details."""
+    recorded as a failed case of the study with its problem details. The same ``Idempotency-Key``
+    with the same spec returns the first study; with a different spec, 422; a submission that
+    failed (503) is never replayed."""
     from sim_core.studies import StudyError, build_design, parse_spec
 
     raw = body.model_dump(mode="json", exclude_unset=True)
@@ -375,17 +381,35 @@ def submit_study(request: Request, response: Response, body: StudyRequest, setti
                                errors=[{"field": "design", "message": str(exc)}]) from None
     check_study_cost(spec, design, settings)  # 422 / 429 when the study is over its budgets
     ss = _ss(st, settings)
+    sid = uuid.uuid4().hex
+    # the keys of studies and of runs are apart: one key may serve a run and a study
+    idem = None if idempotency_key is None else f"study:{idempotency_key}"
+    fingerprint = hashlib.sha256(json.dumps(spec.to_dict(), sort_keys=True).encode()).hexdigest()
+    if idem is not None:
+        prior = st.idempotency_claim(owner, idem, sid, fingerprint, settings.idempotency_ttl_s)
+        if prior is not None:
+            if prior["fingerprint"] != fingerprint:
+                raise ProblemException(422, "Idempotency-Key was already used with a different study spec",
+                                       kind="idempotency-key-reused", title="Idempotency-Key reused")
+            rec = ss.get(prior["id"])
+            if rec is not None:  # a replay: the first study
+                response.headers["Location"] = f"{settings.api_v1_str}/studies/{rec['id']}"
+                response.headers["Retry-After"] = str(settings.retry_after_s)
+                return _status(request, ss, rec)
+            st.idempotency_bind(owner, idem, sid, fingerprint, settings.idempotency_ttl_s)  # its record is gone
     if spec.design.type == "optimize":
         sd = spec.to_dict()
         n = S.planned_evaluations(spec, S.optimize_case_cost(spec))  # what the budget allows (progress)
-        sid, token = ss.create(owner, sd, n)
+        sid, token = ss.create(owner, sd, n, study_id=sid)
     else:
-        sid, token = ss.create(owner, spec.to_dict(), len(design))
+        sid, token = ss.create(owner, spec.to_dict(), len(design), study_id=sid)
     try:
         S.enqueue_tick(_celery(request, queue, settings), settings.queue, sid, token)
     except Exception:  # noqa: BLE001 - broker down: fail visibly
         ss.finish(sid, "failed", error={"type": "about:blank", "title": "Service Unavailable", "status": 503,
                                         "detail": "could not enqueue the study driver"})
+        if idem is not None:
+            st.forget_idempotency(owner, idem, sid)
         raise ProblemException(503, "the work queue is unavailable", headers={"Retry-After": "10"}) from None
     response.headers["Location"] = f"{settings.api_v1_str}/studies/{sid}"
     response.headers["Retry-After"] = str(settings.retry_after_s)
