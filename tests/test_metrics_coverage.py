@@ -176,3 +176,20 @@ def test_compiled_resampling_is_the_numpy_one_bit_for_bit():
         seg = great_circle_distance_rad(v[:-1], v[1:])
         want, got = resample_path(v, t, step, seg=seg), _resample_prefix(v, t, seg, step)
         assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1]), trial
+
+
+def test_compiled_unit_vectors_and_steps_are_numpys_bit_for_bit():
+    """coverage and telemetry take their unit vectors and step angles from one compiled pass:
+    the values of latlon_to_vec and great_circle_distance_rad, NaN padding included."""
+    from sim_core.metrics.coverage import great_circle_distance_rad, unit_vectors_and_steps
+
+    rng = np.random.default_rng(5)
+    lat = np.cumsum(rng.normal(0, 0.01, (20, 700)), axis=1) + rng.uniform(-89, 89, (20, 1))
+    lon = np.cumsum(rng.normal(0, 0.05, (20, 700)), axis=1) + rng.uniform(-360, 360, (20, 1))
+    lat = np.clip(lat, -90, 90).astype(np.float32).astype(np.float64)  # as the kernel stores tracks
+    lat[4, 300:] = np.nan
+    lon[5, 1:] = np.nan
+    v, seg = unit_vectors_and_steps(lat, lon)
+    want = latlon_to_vec(lat, lon)
+    assert np.array_equal(v, want, equal_nan=True)
+    assert np.array_equal(seg, great_circle_distance_rad(want[:, :-1], want[:, 1:]), equal_nan=True)

@@ -35,7 +35,7 @@ from .config import CoverageConfig
 
 __all__ = ["PATH_STEP_FRACTION", "CoveragePartial", "latlon_to_vec", "vec_to_latlon", "resample_path",
            "great_circle_distance_rad", "coverage_partial", "merge_coverage", "region_pixel_count",
-           "region_mask", "coverage_summary", "coverage_metrics", "track_arrays"]
+           "region_mask", "coverage_summary", "coverage_metrics", "track_arrays", "unit_vectors_and_steps"]
 
 #: Resampling step along the path as a fraction of the footprint radius [-].
 PATH_STEP_FRACTION = 0.25
@@ -67,6 +67,34 @@ def great_circle_distance_rad(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     atan2(|a x b|, a.b) is accurate at all separations."""
     cross = np.linalg.norm(np.cross(a, b), axis=-1)
     return np.arctan2(cross, np.sum(a * b, axis=-1))
+
+
+@nb.njit(cache=True)
+def unit_vectors_and_steps(lat_deg, lon_deg):
+    """(``latlon_to_vec(lat, lon)``, ``great_circle_distance_rad(v[:, :-1], v[:, 1:])``) of tracks
+    (n, m) [deg] in one compiled pass: the same operations in the same order (libm's sin, cos and
+    atan2; the cross product and sums as numpy forms them), so the same values bit for bit
+    (tests/test_metrics_coverage.py), without the (n, m, 3) temporaries of each numpy step."""
+    n, m = lat_deg.shape
+    v = np.empty((n, m, 3))
+    seg = np.empty((n, max(m - 1, 0)))
+    k = math.pi / 180.0
+    for i in range(n):
+        for j in range(m):
+            la = lat_deg[i, j] * k
+            lo = lon_deg[i, j] * k
+            c = math.cos(la)
+            v[i, j, 0] = c * math.cos(lo)
+            v[i, j, 1] = c * math.sin(lo)
+            v[i, j, 2] = math.sin(la)
+        for j in range(m - 1):
+            a0, a1, a2 = v[i, j, 0], v[i, j, 1], v[i, j, 2]
+            b0, b1, b2 = v[i, j + 1, 0], v[i, j + 1, 1], v[i, j + 1, 2]
+            c0 = a1 * b2 - a2 * b1
+            c1 = a2 * b0 - a0 * b2
+            c2 = a0 * b1 - a1 * b0
+            seg[i, j] = math.atan2(math.sqrt(c0 * c0 + c1 * c1 + c2 * c2), a0 * b0 + a1 * b1 + a2 * b2)
+    return v, seg
 
 
 def track_arrays(result) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -219,8 +247,9 @@ def coverage_partial(result, cfg: CoverageConfig | None = None, planet_radius_m:
     for i in range(lat.shape[0]):
         if i % _BLOCK == 0:  # blocks of rovers bound the memory of a large run
             blk = slice(i, i + _BLOCK)
-            v_all = latlon_to_vec(lat[blk], lon[blk])
-            seg_all = great_circle_distance_rad(v_all[:, :-1], v_all[:, 1:]) if prefix and lat.shape[1] > 1 else None
+            v_all, seg_all = unit_vectors_and_steps(lat[blk], lon[blk])
+            if not (prefix and lat.shape[1] > 1):
+                seg_all = None
         ok = alive[i]
         if not n_ok[i]:
             continue

@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import marstime
 from .config import NetworkConfig, TelemetryConfig
-from .coverage import _summary, great_circle_distance_rad, latlon_to_vec, track_arrays
+from .coverage import _summary, great_circle_distance_rad, latlon_to_vec, track_arrays, unit_vectors_and_steps
 
 __all__ = ["telemetry_metrics", "telemetry_partial", "merge_telemetry", "telemetry_summary", "nearest_relay_km",
            "pass_counts"]
@@ -104,11 +104,9 @@ def _telemetry_chunk(lat, lon, alive, t, ut_unw, cfg: TelemetryConfig, relays, R
     """Storage simulation for a block of rovers; returns per-rover arrays and relay-link sums."""
     n, m = lat.shape
     dt = float(t[1] - t[0]) if m > 1 else 0.0
-    v = latlon_to_vec(lat, lon)
     ds = np.zeros((n, m))
     if m > 1:
-        ds[:, 1:] = np.nan_to_num(great_circle_distance_rad(v[:, :-1], v[:, 1:])) * R
-    del v
+        ds[:, 1:] = np.nan_to_num(unit_vectors_and_steps(lat, lon)[1]) * R
     step_alive = alive.copy()
     step_alive[:, 0] = False  # interval k needs samples k-1 and k
     gen = np.where(step_alive, cfg.data_rate_bits_per_hour * dt / 3600.0 + cfg.data_per_km_bits * ds / 1e3, 0.0)
