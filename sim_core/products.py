@@ -54,9 +54,13 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
     if metrics is None and result.params.metrics.enabled:
         from .metrics.mission import metrics_partial, mission_metrics
 
+        import numba
+
         with phase("mission metrics"):
-            partial = metrics_partial(result, climate)
-            metrics = mission_metrics(result, climate, partial=partial)
+            # the families at once, on the kernel's threads (the same numbers with any count)
+            threads = numba.get_num_threads()
+            partial = metrics_partial(result, climate, threads=threads)
+            metrics = mission_metrics(result, climate, partial=partial, threads=threads)
         coverage = coverage if coverage is not None else partial.get("coverage")
     with phase("writing maps, stats.json and plots"):
         paths.update(save_map_products(result, out_dir, terrain, coverage))

@@ -112,6 +112,14 @@ def test_chunked_run_gives_identical_metrics():
 
 
 
+def test_families_in_threads_give_the_same_metrics():
+    r = _swarm()
+    one, three = mission_metrics(r), mission_metrics(r, threads=3)
+    assert list(one) == list(three) and list(one["timing_s"]) == list(three["timing_s"])  # same key order
+    one.pop("timing_s"), three.pop("timing_s")
+    assert json.dumps(one) == json.dumps(three)
+
+
 def test_metrics_from_chunk_partials_equal_the_unsplit_run(tmp_path):
     """The service's path: per-rover families computed chunk by chunk (through an .npz file, as
     between workers), merged in any order, summarised with the network of the merged run:

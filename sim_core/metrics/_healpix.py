@@ -95,7 +95,7 @@ def _grow(keys, vals, shift):
     return nk, nv, np.int64(shift - 1)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)  # nogil: metric families run in threads (mission.metrics_partial)
 def _path_pixels(points, times, nside, radius):
     npix = 12 * nside * nside
     ncap = 2 * nside * (nside - 1)

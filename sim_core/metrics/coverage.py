@@ -69,7 +69,7 @@ def great_circle_distance_rad(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.arctan2(cross, np.sum(a * b, axis=-1))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def unit_vectors_and_steps(lat_deg, lon_deg):
     """(``latlon_to_vec(lat, lon)``, ``great_circle_distance_rad(v[:, :-1], v[:, 1:])``) of tracks
     (n, m) [deg] in one compiled pass: the same operations in the same order (libm's sin, cos and
@@ -140,7 +140,7 @@ def resample_path(v: np.ndarray, t: np.ndarray, step_rad: float, seg: np.ndarray
     return p, times
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _resample_prefix(v, t, seg, step_rad):
     """:func:`resample_path` compiled, for a path whose segment angles ``seg`` are given: the same
     floating-point operations in the same order (libm's sin, sequential sums), so the same points

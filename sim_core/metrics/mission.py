@@ -57,10 +57,30 @@ def _families(cfg) -> list[str]:
     return [f for f in PARTIAL_FAMILIES if on[f]]
 
 
-def metrics_partial(result, climate=None) -> dict:
+def _run_families(jobs: dict[str, Any], threads: int) -> tuple[dict[str, Any], dict[str, float]]:
+    """({name: job()}, {name: wall time [s]}) of independent jobs, in ``threads`` threads (1: in
+    order, here). Each family is a function of the tracks alone, so the numbers never depend on
+    ``threads``; numpy and the compiled parts (nogil) release the GIL, so the threads overlap."""
+    def timed(fn):
+        w = time.perf_counter()
+        return fn(), time.perf_counter() - w
+
+    if threads <= 1 or len(jobs) <= 1:
+        done = {name: timed(fn) for name, fn in jobs.items()}
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(threads, len(jobs)), thread_name_prefix="tw-metrics") as pool:
+            futures = {name: pool.submit(timed, fn) for name, fn in jobs.items()}
+            done = {name: f.result() for name, f in futures.items()}
+    return {k: v[0] for k, v in done.items()}, {k: v[1] for k, v in done.items()}
+
+
+def metrics_partial(result, climate=None, *, threads: int = 1) -> dict:
     """Partials of the per-rover metric families enabled in ``result.params.metrics`` for the
     rovers of ``result`` (a whole run or one chunk of it): ``{family: partial, "timing_s": {...}}``.
-    ``climate`` supplies the power budget's dust opacity."""
+    ``climate`` supplies the power budget's dust opacity. ``threads``: families computed at once
+    (the CLI uses its numba thread count; a service worker, one process per core, uses 1)."""
     from .coverage import coverage_partial
     from .power import power_partial
     from .reachability import reachability_partial
@@ -71,12 +91,10 @@ def metrics_partial(result, climate=None) -> dict:
            "reachability": lambda: reachability_partial(result, cfg.reachability),
            "power": lambda: power_partial(result, cfg.power, climate),
            "telemetry": lambda: telemetry_partial(result, cfg.telemetry, cfg.network)}
-    out: dict[str, Any] = {"timing_s": {}}
-    for name in _families(cfg) if cfg.enabled else []:
-        w = time.perf_counter()
-        out[name] = fns[name]()
-        out["timing_s"][name] = time.perf_counter() - w
-    return out
+    # the slowest first, so that a short one never waits behind it for a thread
+    order = sorted(_families(cfg) if cfg.enabled else [], key=("power", "coverage", "telemetry", "reachability").index)
+    values, timing = _run_families({name: fns[name] for name in order}, threads)
+    return {**values, "timing_s": timing}
 
 
 def merge_metrics_partials(parts: list[dict]) -> dict:
@@ -127,13 +145,14 @@ def partial_from_arrays(arrays) -> dict:
     return out
 
 
-def mission_metrics(result, climate=None, partial: dict | None = None) -> dict:
+def mission_metrics(result, climate=None, partial: dict | None = None, *, threads: int = 1) -> dict:
     """Compute every metric configured in ``result.params.metrics``; returns a JSON-able dict
     with one key per family plus ``timing_s`` (wall time per family).
 
     ``partial`` is the merged :func:`metrics_partial` of all rovers of ``result`` when it was
     computed elsewhere (the service computes it chunk by chunk, beside the kernel); without it,
-    it is computed here. Either way the numbers are the same."""
+    it is computed here. Either way the numbers are the same. ``threads``: as in
+    :func:`metrics_partial` (the network runs beside the other summaries)."""
     from .coverage import coverage_summary
     from .network import network_metrics
     from .power import _tau_description, power_summary
@@ -145,7 +164,7 @@ def mission_metrics(result, climate=None, partial: dict | None = None) -> dict:
     if not cfg.enabled:
         return out
     if partial is None:
-        partial = metrics_partial(result, climate)
+        partial = metrics_partial(result, climate, threads=threads)
     missing = [f for f in _families(cfg) if f not in partial]
     if missing:
         raise ValueError(f"metrics partial lacks the enabled families {missing}")
@@ -159,14 +178,12 @@ def mission_metrics(result, climate=None, partial: dict | None = None) -> dict:
                  "power": lambda p: power_summary(p, cfg.power, _tau_description(cfg.power, climate)),
                  "telemetry": lambda p: telemetry_summary(p, cfg.telemetry, cfg.network)}
     enabled = set(_families(cfg)) | ({"network"} if cfg.network.enabled else set())
-    timing = {}
-    for name in ("coverage", "reachability", "network", "power", "telemetry"):
-        if name not in enabled:
-            continue
-        w = time.perf_counter()
-        out[name] = summaries[name](partial.get(name))
-        timing[name] = time.perf_counter() - w + partial.get("timing_s", {}).get(name, 0.0)
-    out["timing_s"] = timing
+    names = [n for n in ("network", "coverage", "reachability", "power", "telemetry") if n in enabled]
+    values, wall = _run_families({n: (lambda n=n: summaries[n](partial.get(n))) for n in names}, threads)
+    for name in ("coverage", "reachability", "network", "power", "telemetry"):  # the documented key order
+        if name in values:
+            out[name] = values[name]
+    out["timing_s"] = {n: wall[n] + partial.get("timing_s", {}).get(n, 0.0) for n in out if n in wall}
     if not cfg.per_rover_values:
         out = _drop_per_rover(out)
     return to_jsonable(out)

@@ -78,7 +78,7 @@ def _hist_quantile(hist: np.ndarray, q: float, width: float) -> float:
     return float((b + (target - prev) / hist[b]) * width)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _storage(gen, cap, limit):
     """On-board storage recursion (module docstring) per rover: (returned, lost, high-water, backlog)
     [bit]. Compiled: it is sequential in time, and a Python loop over samples costs the same for
