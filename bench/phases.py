@@ -63,8 +63,19 @@ def _child(out_dir: str, sets: list[str]) -> dict:
     t = done("tracks", t)
     from sim_core.metrics.mission import metrics_partial, mission_metrics
 
-    partial = metrics_partial(result, env[1])
-    metrics = mission_metrics(result, env[1], partial=partial)
+    import inspect
+
+    import numba
+
+    # as sim_core.products.save_products (the CLI): the families on the kernel's threads, where the
+    # tree has them (an older tree compared with --compare computes them one after the other)
+    if "threads" in inspect.signature(metrics_partial).parameters:
+        from sim_core.metrics.mission import metrics_with_partial
+
+        metrics, partial = metrics_with_partial(result, env[1], threads=numba.get_num_threads())
+    else:
+        partial = metrics_partial(result, env[1])
+        metrics = mission_metrics(result, env[1], partial=partial)
     t = done("metrics", t)
     save_map_products(result, out_dir, env[0], partial.get("coverage"))
     save_summary_products(result, out_dir, env[1], metrics, terrain=env[0],

@@ -52,15 +52,13 @@ def save_products(result, out_dir: str | os.PathLike, terrain: TerrainGrid | Non
     with phase("writing trajectories.nc and tracks.geojson"):
         paths = save_track_products(result, out_dir, terrain)
     if metrics is None and result.params.metrics.enabled:
-        from .metrics.mission import metrics_partial, mission_metrics
-
         import numba
+
+        from .metrics.mission import metrics_with_partial
 
         with phase("mission metrics"):
             # the families at once, on the kernel's threads (the same numbers with any count)
-            threads = numba.get_num_threads()
-            partial = metrics_partial(result, climate, threads=threads)
-            metrics = mission_metrics(result, climate, partial=partial, threads=threads)
+            metrics, partial = metrics_with_partial(result, climate, threads=numba.get_num_threads())
         coverage = coverage if coverage is not None else partial.get("coverage")
     with phase("writing maps, stats.json and plots"):
         paths.update(save_map_products(result, out_dir, terrain, coverage))

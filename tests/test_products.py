@@ -171,7 +171,7 @@ def test_tracks_survive_a_failure_in_the_metrics(run, tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("metrics broke")
 
-    monkeypatch.setattr(mission, "metrics_partial", broken)
+    monkeypatch.setattr(mission, "metrics_with_partial", broken)  # what save_products calls
     with pytest.raises(RuntimeError, match="metrics broke"):
         save_products(result, tmp_path, terrain=env[0], climate=env[1])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tracks.geojson", "trajectories.nc"]

@@ -24,7 +24,7 @@ import numpy as np
 
 from .config import check_metrics_config
 
-__all__ = ["mission_metrics", "metrics_partial", "merge_metrics_partials", "partial_to_arrays", "partial_from_arrays",
+__all__ = ["mission_metrics", "metrics_with_partial", "metrics_partial", "merge_metrics_partials", "partial_to_arrays", "partial_from_arrays",
            "synthetic_result", "to_jsonable", "PARTIAL_FAMILIES"]
 
 
@@ -81,7 +81,14 @@ def metrics_partial(result, climate=None, *, threads: int = 1) -> dict:
     rovers of ``result`` (a whole run or one chunk of it): ``{family: partial, "timing_s": {...}}``.
     ``climate`` supplies the power budget's dust opacity. ``threads``: families computed at once
     (the CLI uses its numba thread count; a service worker, one process per core, uses 1)."""
+    return _partial_and_network(result, climate, threads, network=False)[0]
+
+
+def _partial_and_network(result, climate, threads: int, network: bool) -> tuple[dict, dict | None]:
+    """(:func:`metrics_partial`, the network metrics or None): the network needs every rover at
+    once but no partial, so it runs in the same threads as the per-rover families."""
     from .coverage import coverage_partial
+    from .network import network_metrics
     from .power import power_partial
     from .reachability import reachability_partial
     from .telemetry import telemetry_partial
@@ -90,11 +97,18 @@ def metrics_partial(result, climate=None, *, threads: int = 1) -> dict:
     fns = {"coverage": lambda: coverage_partial(result, cfg.coverage),
            "reachability": lambda: reachability_partial(result, cfg.reachability),
            "power": lambda: power_partial(result, cfg.power, climate),
-           "telemetry": lambda: telemetry_partial(result, cfg.telemetry, cfg.network)}
+           "telemetry": lambda: telemetry_partial(result, cfg.telemetry, cfg.network),
+           "network": lambda: network_metrics(result, cfg.network)}
+    names = _families(cfg) if cfg.enabled else []
+    if network and cfg.enabled and cfg.network.enabled:
+        names = [*names, "network"]
     # the slowest first, so that a short one never waits behind it for a thread
-    order = sorted(_families(cfg) if cfg.enabled else [], key=("power", "coverage", "telemetry", "reachability").index)
+    order = sorted(names, key=("power", "coverage", "network", "telemetry", "reachability").index)
     values, timing = _run_families({name: fns[name] for name in order}, threads)
-    return {**values, "timing_s": timing}
+    net, net_s = values.pop("network", None), timing.pop("network", None)
+    partial = {k: values[k] for k in names if k in values}
+    partial["timing_s"] = {k: timing[k] for k in names if k in timing}
+    return partial, (None if net is None else (net, net_s))
 
 
 def merge_metrics_partials(parts: list[dict]) -> dict:
@@ -152,7 +166,14 @@ def mission_metrics(result, climate=None, partial: dict | None = None, *, thread
     ``partial`` is the merged :func:`metrics_partial` of all rovers of ``result`` when it was
     computed elsewhere (the service computes it chunk by chunk, beside the kernel); without it,
     it is computed here. Either way the numbers are the same. ``threads``: as in
-    :func:`metrics_partial` (the network runs beside the other summaries)."""
+    :func:`metrics_partial` (the network runs beside the per-rover families or their summaries)."""
+    return metrics_with_partial(result, climate, partial, threads=threads)[0]
+
+
+def metrics_with_partial(result, climate=None, partial: dict | None = None, *,
+                         threads: int = 1) -> tuple[dict, dict | None]:
+    """(:func:`mission_metrics`, the partial they came from: ``partial``, or the one computed
+    here; None with metrics off). The CLI draws the coverage map from the partial's pixels."""
     from .coverage import coverage_summary
     from .network import network_metrics
     from .power import _tau_description, power_summary
@@ -162,9 +183,10 @@ def mission_metrics(result, climate=None, partial: dict | None = None, *, thread
     cfg = check_metrics_config(result.params.metrics)
     out: dict[str, Any] = {"enabled": cfg.enabled}
     if not cfg.enabled:
-        return out
+        return out, partial
+    network = None  # (metrics, wall time [s]) when computed beside the partial
     if partial is None:
-        partial = metrics_partial(result, climate, threads=threads)
+        partial, network = _partial_and_network(result, climate, threads, network=True)
     missing = [f for f in _families(cfg) if f not in partial]
     if missing:
         raise ValueError(f"metrics partial lacks the enabled families {missing}")
@@ -179,14 +201,18 @@ def mission_metrics(result, climate=None, partial: dict | None = None, *, thread
                  "telemetry": lambda p: telemetry_summary(p, cfg.telemetry, cfg.network)}
     enabled = set(_families(cfg)) | ({"network"} if cfg.network.enabled else set())
     names = [n for n in ("network", "coverage", "reachability", "power", "telemetry") if n in enabled]
+    if network is not None:
+        names.remove("network")
     values, wall = _run_families({n: (lambda n=n: summaries[n](partial.get(n))) for n in names}, threads)
+    if network is not None:
+        values["network"], wall["network"] = network
     for name in ("coverage", "reachability", "network", "power", "telemetry"):  # the documented key order
         if name in values:
             out[name] = values[name]
     out["timing_s"] = {n: wall[n] + partial.get("timing_s", {}).get(n, 0.0) for n in out if n in wall}
     if not cfg.per_rover_values:
         out = _drop_per_rover(out)
-    return to_jsonable(out)
+    return to_jsonable(out), partial
 
 
 def _drop_per_rover(x):

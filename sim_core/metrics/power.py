@@ -176,10 +176,10 @@ def daily_insolation_h(ls_deg: float, lat_deg: float, tau: float, albedo: float,
     return float(np.trapezoid(g, T) if hasattr(np, "trapezoid") else np.trapz(g, T))
 
 
-def _local_time_unwrapped_h(days: np.ndarray, lon_unwrapped: np.ndarray) -> np.ndarray:
-    """Local true solar time along a track as a continuous count of Mars hours."""
-    ut = 24.0 * np.asarray(marstime.mars_sol_date(days)) + np.asarray(marstime.equation_of_time_h(days))
-    return ut[None, :] + lon_unwrapped / 15.0
+def _ut_unwrapped_h(days: np.ndarray) -> np.ndarray:
+    """True solar time at 0 E as a continuous count of Mars hours (add east longitude / 15 for a
+    track's local time): a function of time alone, computed once per run, not per block."""
+    return 24.0 * np.asarray(marstime.mars_sol_date(days)) + np.asarray(marstime.equation_of_time_h(days))
 
 
 def _groups_stats(key: np.ndarray, vals: dict[str, np.ndarray], nkeys: int) -> dict[str, np.ndarray]:
@@ -213,6 +213,7 @@ def power_partial(result, cfg: PowerConfig | None = None, climate=None, chunk: i
     days = t0 + t / 86400.0
     ls = np.asarray(marstime.mars_ls_deg(days))
     ut = np.asarray(marstime.true_solar_time_prime_meridian_h(days))
+    ut_unw = _ut_unwrapped_h(days)
     use_climate = cfg.tau_source == "climate" and climate is not None
     prop = np.asarray(getattr(result, "propulsion_energy_j", np.zeros(n)), float).reshape(-1)
     prop = prop if prop.size == n else np.zeros(n)
@@ -220,7 +221,7 @@ def power_partial(result, cfg: PowerConfig | None = None, climate=None, chunk: i
     parts = []
     for s0 in range(0, n, chunk):
         sl = slice(s0, min(n, s0 + chunk))
-        d = _budget_chunk(lat[sl], lon[sl], alive[sl], prop[sl], t, days, ls, ut, cfg,
+        d = _budget_chunk(lat[sl], lon[sl], alive[sl], prop[sl], t, ut_unw, ls, ut, cfg,
                           climate if use_climate else None)
         d["rs_rover"] = rover_index[sl][d["rs_rover"]]
         d["b_rover"] = rover_index[sl][d["b_rover"]]
@@ -321,8 +322,9 @@ def power_summary(part: dict, cfg: PowerConfig, tau_source: str) -> dict:
     }
 
 
-def _budget_chunk(lat, lon, alive, prop_j, t, days, ls, ut, cfg: PowerConfig, climate) -> dict:
-    """Per rover-sol energies and per-night battery needs of a block of rovers (local indices)."""
+def _budget_chunk(lat, lon, alive, prop_j, t, ut_unw, ls, ut, cfg: PowerConfig, climate) -> dict:
+    """Per rover-sol energies and per-night battery needs of a block of rovers (local indices);
+    ``ut_unw``: :func:`_ut_unwrapped_h` of the samples' times."""
     n, m = lat.shape
     dt = float(t[1] - t[0])
     # after a rover's end of life hold its last position (masked out of every sum below)
@@ -350,7 +352,7 @@ def _budget_chunk(lat, lon, alive, prop_j, t, days, ls, ut, cfg: PowerConfig, cl
     e_load = load * dt / 3600.0
     net = e_gen - e_load
 
-    lt_unw = _local_time_unwrapped_h(days, lon_unw)
+    lt_unw = ut_unw[None, :] + lon_unw / 15.0
     first = np.argmax(alive, axis=1)
     base_sol = np.floor(lt_unw[np.arange(n), first] / 24.0)
     sol = (np.floor(lt_unw / 24.0) - base_sol[:, None]).astype(np.int64)
