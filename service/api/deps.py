@@ -146,6 +146,20 @@ def cost_problem(field: str, quantity: str, estimate: float, limit: float, unit:
                                      "unit": unit}])
 
 
+def claim_idempotency(st: RunStore, owner: str, key: str, new_id: str, fingerprint: str, settings: Settings,
+                      what: str) -> str | None:
+    """Bind an ``Idempotency-Key`` to ``new_id`` and return None, or return the id it already names
+    (a replay: the caller answers with that job if it still exists). 422 when the key was used with
+    another request (``what``: "request body", "study spec")."""
+    prior = st.idempotency_claim(owner, key, new_id, fingerprint, settings.idempotency_ttl_s)
+    if prior is None:
+        return None
+    if prior["fingerprint"] != fingerprint:
+        raise ProblemException(422, f"Idempotency-Key was already used with a different {what}",
+                               kind="idempotency-key-reused", title="Idempotency-Key reused")
+    return prior["id"]
+
+
 def check_study_cost(spec, design, settings: Settings) -> float:
     """Study admission: the summed estimated steps of every case (``sim_core.cost``) must stay
     within ``max_study_rover_steps``; cases that fail their own validation are skipped here (they

@@ -25,7 +25,7 @@ from ...artifacts import StoreUnavailable, run_key
 from ...models import TERMINAL, RunList, RunRequest, RunResult, RunStatus
 from ...store import RunStore, json_safe
 from ..downloads import artifact_response
-from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, cost_problem, require_owner
+from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, claim_idempotency, cost_problem, require_owner
 from ..problems import ProblemException, problem_responses
 
 router = APIRouter(prefix="/runs", tags=["runs"])
@@ -230,17 +230,14 @@ def submit_run(request: Request, response: Response, body: RunRequest, settings:
     # labels are in the Idempotency-Key fingerprint: a retry with other labels is a different request
     fingerprint = hashlib.sha256(json.dumps({"params": canon, "labels": labels}, sort_keys=True).encode()).hexdigest()
     run_id = uuid.uuid4().hex
-    if idempotency_key is not None:
-        prior = st.idempotency_claim(owner, idempotency_key, run_id, fingerprint, settings.idempotency_ttl_s)
-        if prior is not None:
-            if prior["fingerprint"] != fingerprint:
-                raise ProblemException(422, "Idempotency-Key was already used with a different request body",
-                                       kind="idempotency-key-reused", title="Idempotency-Key reused")
-            rec = st.get(prior["id"])
-            if rec is not None:
-                _accepted(response, settings, rec["id"], request)
-                return status_body(request, st, rec, partial=False, caller=owner, admins=settings.admins)
-            st.idempotency_bind(owner, idempotency_key, run_id, fingerprint, settings.idempotency_ttl_s)
+    prior = None if idempotency_key is None else claim_idempotency(st, owner, idempotency_key, run_id, fingerprint,
+                                                                   settings, "request body")
+    if prior is not None:
+        rec = st.get(prior)
+        if rec is not None:
+            _accepted(response, settings, rec["id"], request)
+            return status_body(request, st, rec, partial=False, caller=owner, admins=settings.admins)
+        st.idempotency_bind(owner, idempotency_key, run_id, fingerprint, settings.idempotency_ttl_s)
 
     try:
         dver = sa.data_version(env)

@@ -23,7 +23,7 @@ from ...models import Problem, RunStatus, StudyBaseParameters
 from ... import studies as S
 from ...artifacts import StoreUnavailable, study_key
 from ..downloads import artifact_response
-from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, check_study_cost, require_owner
+from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, check_study_cost, claim_idempotency, require_owner
 from ..problems import ProblemException, problem_responses
 
 router = APIRouter(prefix="/studies", tags=["studies"])
@@ -385,18 +385,14 @@ def submit_study(request: Request, response: Response, body: StudyRequest, setti
     # the keys of studies and of runs are apart: one key may serve a run and a study
     idem = None if idempotency_key is None else f"study:{idempotency_key}"
     fingerprint = hashlib.sha256(json.dumps(spec.to_dict(), sort_keys=True).encode()).hexdigest()
-    if idem is not None:
-        prior = st.idempotency_claim(owner, idem, sid, fingerprint, settings.idempotency_ttl_s)
-        if prior is not None:
-            if prior["fingerprint"] != fingerprint:
-                raise ProblemException(422, "Idempotency-Key was already used with a different study spec",
-                                       kind="idempotency-key-reused", title="Idempotency-Key reused")
-            rec = ss.get(prior["id"])
-            if rec is not None:  # a replay: the first study
-                response.headers["Location"] = f"{settings.api_v1_str}/studies/{rec['id']}"
-                response.headers["Retry-After"] = str(settings.retry_after_s)
-                return _status(request, ss, rec)
-            st.idempotency_bind(owner, idem, sid, fingerprint, settings.idempotency_ttl_s)  # its record is gone
+    prior = None if idem is None else claim_idempotency(st, owner, idem, sid, fingerprint, settings, "study spec")
+    if prior is not None:
+        rec = ss.get(prior)
+        if rec is not None:  # a replay: the first study
+            response.headers["Location"] = f"{settings.api_v1_str}/studies/{rec['id']}"
+            response.headers["Retry-After"] = str(settings.retry_after_s)
+            return _status(request, ss, rec)
+        st.idempotency_bind(owner, idem, sid, fingerprint, settings.idempotency_ttl_s)  # its record is gone
     if spec.design.type == "optimize":
         sd = spec.to_dict()
         n = S.planned_evaluations(spec, S.optimize_case_cost(spec))  # what the budget allows (progress)
