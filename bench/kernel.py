@@ -96,14 +96,16 @@ def _child(args, num) -> None:
         if args.env_pickle:
             Path(args.env_pickle).write_bytes(pickle.dumps(env))
     simulate(from_dict({"mission": {"n_rovers": 2, "duration_sols": 0.01}, "numerics": num}), environment=env)
-    walls, r = [], None
+    walls, cpus, r = [], [], None
     for _ in range(args.repeat):
         _toggle_callgrind(True)
+        c0 = time.process_time()
         r = simulate(p, environment=env)
+        cpus.append(time.process_time() - c0)
         _toggle_callgrind(False)
         walls.append(r.wall_time_s)
     st = swarm_statistics(r)
-    print(json.dumps({"rover_steps": r.rover_steps, "walls": walls,
+    print(json.dumps({"rover_steps": r.rover_steps, "walls": walls, "cpus": cpus,
                       "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                       "stats": {k: st[k] for k in ("distance_km", "lifetime_sols", "mean_speed_elapsed_ms",
                                                    "mean_speed_moving_ms", "max_speed_ms")}}))
@@ -117,8 +119,9 @@ def _worktree(rev: str) -> Path:
     return path
 
 
-def _perf_instructions(tree: Path, extra: list[str]) -> tuple[float, int]:
-    """Instructions per rover-step of the kernel: perf stat of 3 runs minus that of 1 run."""
+def _perf_instructions(tree: Path, extra: list[str]) -> tuple[float | None, int]:
+    """Instructions per rover-step of the kernel: perf stat of 3 runs minus that of 1 run
+    (None where the machine exposes no hardware counters: perf prints <not supported>)."""
     env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1")
     counts, steps = [], 0
     for rep in ("1", "3"):
@@ -128,13 +131,18 @@ def _perf_instructions(tree: Path, extra: list[str]) -> tuple[float, int]:
                              env=env, capture_output=True, text=True, cwd=tree)
         if res.returncode:
             raise SystemExit(f"{tree}: perf stat failed\n{res.stderr[-3000:]}")
-        counts.append(int([ln for ln in out.read_text().splitlines() if "instructions" in ln][0].split(",")[0]))
+        field = [ln for ln in out.read_text().splitlines() if "instructions" in ln][0].split(",")[0]
+        if not field.isdigit():
+            return None, 0
+        counts.append(int(field))
         steps = json.loads([ln for ln in res.stdout.splitlines() if ln.startswith("{")][-1])["rover_steps"]
     return (counts[1] - counts[0]) / (2 * steps), steps
 
 
-def _run_child(tree: Path, extra: list[str], callgrind: bool = False) -> dict:
+def _run_child(tree: Path, extra: list[str], callgrind: bool = False, threads: int | None = None) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
+    if threads:
+        env["NUMBA_NUM_THREADS"] = str(threads)
     # this script drives both trees (the old one may predate --child); PYTHONPATH picks the sim_core
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", *extra]
     if callgrind:
@@ -167,12 +175,14 @@ def _compare(args) -> None:
             _run_child(trees[k], ["--rovers", "2", "--sols", "0.01", *extra, "--repeat", "1", "--env-pickle", pick])
     for name, extra in configs.items():
         rates = {k: [] for k in trees}
+        cpus = {k: [] for k in trees}
         rss = {k: 0.0 for k in trees}
         stats = {}
         for rep in range(args.repeat):
             for k in (list(trees) if rep % 2 == 0 else list(trees)[::-1]):
                 d = _run_child(trees[k], [*sizes, *extra, "--repeat", "1"])  # real build: honest peak RSS
                 rates[k].append(d["rover_steps"] / d["walls"][0])
+                cpus[k].append(d["cpus"][0] / d["rover_steps"])
                 rss[k] = max(rss[k], d["rss_mb"])
                 stats[k] = d["stats"]
         print(f"\n[{name}] {d['rover_steps']:.3e} rover-steps per run, {args.repeat} interleaved repeats, "
@@ -181,7 +191,8 @@ def _compare(args) -> None:
         for k in trees:
             med[k] = statistics.median(rates[k])
             print(f"  {k}: median {med[k] / 1e6:7.2f} M rover-steps/s  (min {min(rates[k]) / 1e6:.2f}, "
-                  f"max {max(rates[k]) / 1e6:.2f}); peak RSS {rss[k]:.0f} MB")
+                  f"max {max(rates[k]) / 1e6:.2f}); peak RSS {rss[k]:.0f} MB; CPU {statistics.median(cpus[k]) * 1e9:.1f} ns "
+                  f"per rover-step (median, all threads)")
         print(f"  speed-up new/old: {med['new'] / med['old']:.2f}x (median); "
               f"range {min(rates['new']) / max(rates['old']):.2f}x .. {max(rates['new']) / min(rates['old']):.2f}x")
         worst = max(abs(stats["new"][q][a] / stats["old"][q][a] - 1.0) if stats["old"][q][a] else 0.0
@@ -190,11 +201,24 @@ def _compare(args) -> None:
               f"largest relative difference new vs old {worst:.2e}")
         if args.instructions:
             cg = f"--rovers {args.cg_rovers} --sols {args.cg_sols:g}".split()
-            per = {}
+            per, cpu = {}, {}
             for k in trees:
                 per[k], steps = _perf_instructions(trees[k], [*cg, *extra, "--env-pickle", pick])
-                print(f"  instructions:u {k}: {per[k]:.1f} per rover-step ({steps:.3e} rover-steps a run, 1 thread)")
-            print(f"  instruction ratio old/new: {per['old'] / per['new']:.2f}x")
+                if per[k] is not None:
+                    print(f"  instructions:u {k}: {per[k]:.1f} per rover-step ({steps:.3e} rover-steps a run, 1 thread)")
+            if None not in per.values():
+                print(f"  instruction ratio old/new: {per['old'] / per['new']:.2f}x")
+            else:  # no hardware counters here: CPU time of the kernel runs, one thread, best of 3
+                # a longer run than the counted one: without the 3-minus-1 difference the per-call
+                # costs (initial conditions, time tables, first climate gathers) stay in the figure
+                big = f"--rovers {args.cg_rovers} --sols {max(args.cg_sols, 10.0):g}".split()
+                print("  instructions:u: not supported on this machine (no hardware performance counters); "
+                      f"CPU time per rover-step instead (1 thread, {' '.join(big)}, best of 3 runs in one process)")
+                for k in trees:
+                    d = _run_child(trees[k], [*big, *extra, "--repeat", "3", "--env-pickle", pick], threads=1)
+                    cpu[k] = min(d.get("cpus") or d["walls"]) / d["rover_steps"]
+                    print(f"  cpu {k}: {cpu[k] * 1e9:.1f} ns per rover-step ({d['rover_steps']:.3e} rover-steps a run)")
+                print(f"  CPU-time ratio old/new: {cpu['old'] / cpu['new']:.2f}x")
         if args.callgrind:
             cg = f"--rovers {args.cg_rovers} --sols {args.cg_sols:g}".split()
             for k in trees:
