@@ -131,7 +131,7 @@ def _perf_instructions(tree: Path, extra: list[str]) -> tuple[float | None, int]
                              env=env, capture_output=True, text=True, cwd=tree)
         if res.returncode:
             raise SystemExit(f"{tree}: perf stat failed\n{res.stderr[-3000:]}")
-        field = [ln for ln in out.read_text().splitlines() if "instructions" in ln][0].split(",")[0]
+        field = next(ln for ln in out.read_text().splitlines() if "instructions" in ln).split(",")[0]
         if not field.isdigit():
             return None, 0
         counts.append(int(field))
@@ -214,8 +214,8 @@ def _compare(args) -> None:
                 big = f"--rovers {args.cg_rovers} --sols {max(args.cg_sols, 10.0):g}".split()
                 print("  instructions:u: not supported on this machine (no hardware performance counters); "
                       f"CPU time per rover-step instead (1 thread, {' '.join(big)}, best of 3 runs in one process)")
-                for k in trees:
-                    d = _run_child(trees[k], [*big, *extra, "--repeat", "3", "--env-pickle", pick], threads=1)
+                for k, tree in trees.items():
+                    d = _run_child(tree, [*big, *extra, "--repeat", "3", "--env-pickle", pick], threads=1)
                     cpu[k] = min(d.get("cpus") or d["walls"]) / d["rover_steps"]
                     print(f"  cpu {k}: {cpu[k] * 1e9:.1f} ns per rover-step ({d['rover_steps']:.3e} rover-steps a run)")
                 print(f"  CPU-time ratio old/new: {cpu['old'] / cpu['new']:.2f}x")
