@@ -192,9 +192,10 @@ def cluster():
             h.start("worker", [tw, "worker", "--redis", REDIS_URL, "--artifacts", S3_URL, "-c", "1",
                                "--name", f"w{h.name}@host{h.name}"], h.env(**AWS))
         _wait(lambda: httpx.get(API + "/healthz", timeout=2).status_code == 200, 60, "API on A", [a])
+        # an empty numba cache: each worker compiles the SIMD kernel (~2 min, both hosts at once on 2 cores)
         for h in (c, d):
             _wait(lambda h=h: " warm" in (h.dir / "worker.log").read_text(errors="replace")
-                  and "ready." in (h.dir / "worker.log").read_text(errors="replace"), 240, f"worker on {h.name}", [h])
+                  and "ready." in (h.dir / "worker.log").read_text(errors="replace"), 480, f"worker on {h.name}", [h])
         yield hosts
     finally:
         for h in hosts.values():
@@ -285,8 +286,8 @@ def test_batched_study_on_two_worker_hosts(cluster, api):
     assert table.status_code == 200 and table.text.count("\n") >= 5
 
 
-# chunks of ~1-3 s of kernel time each: a link can be cut while one is running
-SLOW = {"mission": {"n_rovers": 16, "duration_sols": 60}, "numerics": {"dt_s": 1}}
+# long enough that a 4-s store outage and a link cut fall inside the run (8 chunks of ~1-2 s on the SIMD kernel)
+SLOW = {"mission": {"n_rovers": 32, "duration_sols": 120}, "numerics": {"dt_s": 1}}
 
 
 def _metric(api, name: str) -> float:

@@ -40,7 +40,9 @@ DEG = math.pi / 180.0
 COSLAT_FLOOR = 1e-9
 # contract + reciprocal + no-signed-zero: lets LLVM fuse multiply-adds; results stay
 # bit-identical run to run and whatever the chunking (every rover runs the same code).
-FASTMATH = {"contract", "arcp", "nsz"}
+# no "contract": LLVM fused multiply-adds differently in a fresh compile than in the build numba
+# loads from its cache (ulp-level differences between worker hosts with and without a cache)
+FASTMATH = {"arcp", "nsz"}
 #: a rover faster than this has diverged numerically (twice the speed of sound near the surface
 #: of Mars; winds are tens of m/s): the kernel stops it and flags max speed = inf [m/s]
 SPEED_DIVERGED_MS = 500.0
