@@ -301,15 +301,24 @@ def _metric(api, name: str) -> float:
 
 def test_store_outage_is_retried_and_nothing_is_lost(cluster, api):
     body = {**SLOW, "seed": 31}
+    before = _metric(api, "tumbleweed_store_errors_total")
     run_id = _submit(api, body)
-    _wait(lambda: api.get(f"/v1/runs/{run_id}").json()["progress"]["chunks_done"] >= 1, 120, "a first chunk")
-    link("b", False)  # the store is unreachable for a few seconds (less than store_retry_s): the
-    time.sleep(4)      # chunks that end meanwhile (two hosts, ~1-2 s each) retry their writes
-    link("b", True)
+    _wait(lambda: api.get(f"/v1/runs/{run_id}").json()["status"] == "running", 60, "the run to start")
+    # The store goes away while the chunks compute and comes back once a worker has met the outage
+    # (each failed attempt is counted), after at least 2 s and well inside store_retry_s (8 s). A
+    # fixed-length outage could fall between two writes whatever the chunks' length on this machine
+    # (CI once saw no store operation at all during a 4-s one).
+    link("b", False)
+    t0 = time.monotonic()
+    try:
+        _wait(lambda: _metric(api, "tumbleweed_store_errors_total") > before, 60,
+              "a worker to meet the store outage", [cluster["c"], cluster["d"]])
+        time.sleep(max(0.0, 2.0 - (time.monotonic() - t0)))
+    finally:
+        link("b", True)
     s = _wait_run(api, run_id, 300)
-    assert s["status"] == "succeeded", s
+    assert s["status"] == "succeeded", s  # the writes that met the outage were retried, not lost
     assert api.get(f"/v1/runs/{run_id}/result").json()["statistics"] == _local_stats(body)
-    assert _metric(api, "tumbleweed_store_errors_total") > 0  # the outage was met, and counted
 
 
 def test_cut_worker_host_mid_chunk_the_run_finishes_on_the_other(cluster, api):
