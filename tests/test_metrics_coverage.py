@@ -179,7 +179,7 @@ def test_compiled_resampling_is_the_numpy_one_bit_for_bit():
 
 
 def test_compiled_unit_vectors_and_steps_are_numpys_bit_for_bit():
-    """coverage and telemetry take their unit vectors and step angles from one compiled pass:
+    """coverage and telemetry take their unit vectors and step angles from compiled passes:
     the values of latlon_to_vec and great_circle_distance_rad, NaN padding included."""
     from sim_core.metrics.coverage import great_circle_distance_rad, unit_vectors_and_steps
 
@@ -193,3 +193,7 @@ def test_compiled_unit_vectors_and_steps_are_numpys_bit_for_bit():
     want = latlon_to_vec(lat, lon)
     assert np.array_equal(v, want, equal_nan=True)
     assert np.array_equal(seg, great_circle_distance_rad(want[:, :-1], want[:, 1:]), equal_nan=True)
+    from sim_core.metrics.coverage import step_angles  # telemetry's: the angles without the vectors
+
+    assert np.array_equal(step_angles(lat, lon), seg, equal_nan=True)
+    assert step_angles(lat[:, :1], lon[:, :1]).shape == (20, 0)

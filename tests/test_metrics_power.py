@@ -168,3 +168,117 @@ def test_budget_uses_climate_tau_and_dust_degradation():
     dusty = power_metrics(r, PowerConfig(**{**base, "dust_degradation_per_sol": 0.01}), climate=c)
     ratio = dusty["energy_generated_wh_per_sol"]["avg"] / out["energy_generated_wh_per_sol"]["avg"]
     assert 0.97 < ratio < 0.995  # (1 - 0.01)^n over sols 0..3
+
+
+# -- the compiled budget against its numpy form, bit for bit ---------------------------------------
+
+def _ffill_ref(a):
+    idx = np.where(np.isfinite(a), np.arange(a.shape[1])[None, :], 0)
+    np.maximum.accumulate(idx, axis=1, out=idx)
+    return np.take_along_axis(a, idx, axis=1)
+
+
+def _budget_chunk_ref(lat, lon, alive, prop_j, t, ut_unw, ls, ut, cfg, climate):
+    """The budget of a block of rovers in numpy, as sim_core computed it before the compiled pass
+    (the module docstring's definitions written out with the module's public functions)."""
+    from sim_core.metrics.power import cell_irradiance, irradiance_components
+
+    n, m = lat.shape
+    dt = float(t[1] - t[0])
+    latf = np.nan_to_num(_ffill_ref(np.where(alive, lat, np.nan)))
+    lonf = np.nan_to_num(_ffill_ref(np.where(alive, lon, np.nan)))
+    lon_unw = np.degrees(np.unwrap(np.radians(lonf), axis=1))
+    ltst = np.mod(ut[None, :] + lonf / 15.0, 24.0)
+    cosz = cos_zenith(ls[None, :], latf, ltst)
+    tau = (interpolate_climate(climate.dust_opacity, climate, ls[None, :], ut[None, :], latf, lonf)
+           if climate is not None else np.full((n, m), cfg.tau_fixed))
+    gh, gb, gdh = irradiance_components(ls[None, :], cosz, tau, cfg.albedo)
+    geff = cell_irradiance(gh, gb, gdh, cfg.albedo, cfg.orientation)
+    dust = (1.0 - cfg.dust_degradation_per_sol) ** (t / SOL_S)
+    p_w = np.where(alive, cfg.cell_efficiency * cfg.loss_factor * cfg.panel_area_m2 * geff * dust[None, :], 0.0)
+    life_s = np.maximum(alive.sum(axis=1) * dt, dt)
+    prop_w = np.nan_to_num(prop_j / life_s)
+    load = np.where(alive, np.where(cosz > 0, cfg.load_day_w, cfg.load_night_w) + prop_w[:, None], 0.0)
+    e_gen, e_load = p_w * dt / 3600.0, load * dt / 3600.0
+    net = e_gen - e_load
+    lt_unw = ut_unw[None, :] + lon_unw / 15.0
+    base = np.floor(lt_unw[np.arange(n), np.argmax(alive, axis=1)] / 24.0)
+    sol = (np.floor(lt_unw / 24.0) - base[:, None]).astype(np.int64)
+    night = (np.floor((lt_unw - 12.0) / 24.0) - base[:, None]).astype(np.int64) + 1
+    full = int(math.floor(0.98 * SOL_S / dt))
+    nsol = int(sol.max()) + 2
+    key = (np.arange(n)[:, None] * nsol + np.clip(sol, 0, nsol - 1))[alive]
+    gen = np.bincount(key, weights=e_gen[alive], minlength=n * nsol)
+    ld = np.bincount(key, weights=e_load[alive], minlength=n * nsol)
+    complete = np.bincount(key, weights=np.ones(key.size), minlength=n * nsol) >= full
+    nn = int(night.max()) + 2
+    nkey = np.clip(night, 0, nn - 1)
+    c = np.cumsum(np.where(alive, net, 0.0), axis=1)
+    span = np.abs(c).max(axis=1, keepdims=True) * 4 + 1.0
+    start = np.concatenate([np.ones((n, 1), bool), nkey[:, 1:] != nkey[:, :-1]], axis=1)
+    before = _ffill_ref(np.where(start, c - net, np.nan))
+    runmax = np.maximum(np.maximum.accumulate(c + nkey * span, axis=1) - nkey * span, before)
+    drawdown = np.where(alive, runmax - c, 0.0)
+    bkey = (np.arange(n)[:, None] * nn + nkey)[alive]
+    bmax = np.zeros(n * nn)
+    np.maximum.at(bmax, bkey, drawdown[alive])
+    bcomplete = np.bincount(bkey, minlength=n * nn) >= full
+    return {"rs_gen": gen[complete], "rs_load": ld[complete], "rs_rover": np.nonzero(complete)[0] // nsol,
+            "rs_sol": np.nonzero(complete)[0] % nsol, "battery": bmax[bcomplete],
+            "b_rover": np.nonzero(bcomplete)[0] // nn, "tau_sum": np.where(alive, tau, 0.0).sum(axis=1),
+            "tau_cnt": alive.sum(axis=1).astype(np.int64), "peak_w": np.where(alive, p_w, -np.inf).max(axis=1)}
+
+
+def _awkward_tracks(rng, n=24, sols=6.0, dt=600.0):
+    """Tracks that cross the date line both ways, reach the poles, die at random and start late."""
+    m = int(sols * SOL_S / dt) + 1
+    lat = np.clip(rng.uniform(-85, 85, n)[:, None] + np.cumsum(rng.normal(0, 0.3, (n, m)), axis=1), -89.9, 89.9)
+    lon = np.mod(rng.choice([179.5, -179.5, 0.0, 90.0], n)[:, None] + np.cumsum(rng.normal(0, 0.4, (n, m)), axis=1)
+                 + 180.0, 360.0) - 180.0
+    end = rng.integers(1, m + 1, n)
+    end[:3] = m  # some live the whole run
+    begin = np.where(np.arange(n) % 5 == 4, rng.integers(0, m // 3, n), 0)
+    dead = (np.arange(m)[None, :] >= end[:, None]) | (np.arange(m)[None, :] < begin[:, None])
+    lat[dead], lon[dead] = np.nan, np.nan
+    return np.arange(m) * dt, lat, lon
+
+
+@pytest.mark.parametrize("orientation,tau_source", [("sphere", "climate"), ("horizontal", "fixed"),
+                                                    ("tumbling_flat", "climate")])
+def test_compiled_budget_is_its_numpy_form_bit_for_bit(orientation, tau_source):
+    from sim_core import marstime
+    from sim_core.metrics.coverage import track_arrays
+    from sim_core.metrics.power import _budget_chunk, _ut_unwrapped_h
+
+    rng = np.random.default_rng(7)
+    t, lat, lon = _awkward_tracks(rng)
+    r = synthetic_result(t, lat, lon)
+    _, lat, lon, alive = track_arrays(r)
+    days = r.provenance["start_j2000_tt_days"] + t / 86400.0
+    ls, ut = np.asarray(marstime.mars_ls_deg(days)), np.asarray(marstime.true_solar_time_prime_meridian_h(days))
+    cfg = PowerConfig(orientation=orientation, tau_source=tau_source, dust_degradation_per_sol=0.002,
+                      load_day_w=3.0, load_night_w=1.5)
+    climate = _climate([0.3, 0.9, 2.5]) if tau_source == "climate" else None
+    prop = rng.uniform(0, 5e4, lat.shape[0])
+    want = _budget_chunk_ref(lat, lon, alive, prop, t, _ut_unwrapped_h(days), ls, ut, cfg, climate)
+    got = _budget_chunk(lat, lon, alive, prop, t, _ut_unwrapped_h(days), ls, ut, cfg, climate)
+    assert want["rs_gen"].size > 50 and want["battery"].size > 50  # the tracks have complete sols
+    assert set(got) == set(want)
+    for k in want:
+        assert got[k].dtype == want[k].dtype and np.array_equal(got[k], want[k]), k
+
+
+def test_track_helpers_are_numpys_forward_fill_and_unwrap():
+    from sim_core.metrics._tracks import hold_position, local_time_unwrapped_h
+
+    rng = np.random.default_rng(3)
+    t, lat, lon = _awkward_tracks(rng, n=12, sols=3.0)
+    alive = np.isfinite(lat)
+    latf, lonf = hold_position(lat, lon, alive)
+    assert np.array_equal(latf, np.nan_to_num(_ffill_ref(np.where(alive, lat, np.nan))))
+    assert np.array_equal(lonf, np.nan_to_num(_ffill_ref(np.where(alive, lon, np.nan))))
+    ut_unw = 24.0 * t / SOL_S + 3.0
+    want = ut_unw[None, :] + np.degrees(np.unwrap(np.radians(lonf), axis=1)) / 15.0
+    assert np.array_equal(local_time_unwrapped_h(lonf, ut_unw), want)
+    # the unwrap crosses the date line: local time keeps growing by ~24 h per sol
+    assert np.all(np.diff(want, axis=1) > 0)

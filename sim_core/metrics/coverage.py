@@ -35,7 +35,7 @@ from .config import CoverageConfig
 
 __all__ = ["PATH_STEP_FRACTION", "CoveragePartial", "latlon_to_vec", "vec_to_latlon", "resample_path",
            "great_circle_distance_rad", "coverage_partial", "merge_coverage", "region_pixel_count",
-           "region_mask", "coverage_summary", "coverage_metrics", "track_arrays", "unit_vectors_and_steps"]
+           "region_mask", "coverage_summary", "coverage_metrics", "track_arrays", "unit_vectors_and_steps", "step_angles"]
 
 #: Resampling step along the path as a fraction of the footprint radius [-].
 PATH_STEP_FRACTION = 0.25
@@ -69,6 +69,24 @@ def great_circle_distance_rad(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.arctan2(cross, np.sum(a * b, axis=-1))
 
 
+@nb.njit(cache=True, inline="always")
+def _unit_vector(lat_deg, lon_deg):
+    k = math.pi / 180.0
+    la = lat_deg * k
+    lo = lon_deg * k
+    c = math.cos(la)
+    return c * math.cos(lo), c * math.sin(lo), math.sin(la)
+
+
+@nb.njit(cache=True, inline="always")
+def _step_angle(a0, a1, a2, b0, b1, b2):
+    # atan2(|a x b|, a.b), the cross product and sums as numpy forms them
+    c0 = a1 * b2 - a2 * b1
+    c1 = a2 * b0 - a0 * b2
+    c2 = a0 * b1 - a1 * b0
+    return math.atan2(math.sqrt(c0 * c0 + c1 * c1 + c2 * c2), a0 * b0 + a1 * b1 + a2 * b2)
+
+
 @nb.njit(cache=True, nogil=True)
 def unit_vectors_and_steps(lat_deg, lon_deg):
     """(``latlon_to_vec(lat, lon)``, ``great_circle_distance_rad(v[:, :-1], v[:, 1:])``) of tracks
@@ -78,23 +96,29 @@ def unit_vectors_and_steps(lat_deg, lon_deg):
     n, m = lat_deg.shape
     v = np.empty((n, m, 3))
     seg = np.empty((n, max(m - 1, 0)))
-    k = math.pi / 180.0
     for i in range(n):
         for j in range(m):
-            la = lat_deg[i, j] * k
-            lo = lon_deg[i, j] * k
-            c = math.cos(la)
-            v[i, j, 0] = c * math.cos(lo)
-            v[i, j, 1] = c * math.sin(lo)
-            v[i, j, 2] = math.sin(la)
+            v[i, j, 0], v[i, j, 1], v[i, j, 2] = _unit_vector(lat_deg[i, j], lon_deg[i, j])
         for j in range(m - 1):
-            a0, a1, a2 = v[i, j, 0], v[i, j, 1], v[i, j, 2]
-            b0, b1, b2 = v[i, j + 1, 0], v[i, j + 1, 1], v[i, j + 1, 2]
-            c0 = a1 * b2 - a2 * b1
-            c1 = a2 * b0 - a0 * b2
-            c2 = a0 * b1 - a1 * b0
-            seg[i, j] = math.atan2(math.sqrt(c0 * c0 + c1 * c1 + c2 * c2), a0 * b0 + a1 * b1 + a2 * b2)
+            seg[i, j] = _step_angle(v[i, j, 0], v[i, j, 1], v[i, j, 2], v[i, j + 1, 0], v[i, j + 1, 1], v[i, j + 1, 2])
     return v, seg
+
+
+@nb.njit(cache=True, nogil=True)
+def step_angles(lat_deg, lon_deg):
+    """The step angles of :func:`unit_vectors_and_steps` alone (n, m - 1) [rad], the same values,
+    without storing the vectors (the telemetry budget needs only the distances)."""
+    n, m = lat_deg.shape
+    seg = np.empty((n, max(m - 1, 0)))
+    for i in range(n):
+        if m == 0:
+            continue
+        a0, a1, a2 = _unit_vector(lat_deg[i, 0], lon_deg[i, 0])
+        for j in range(m - 1):
+            b0, b1, b2 = _unit_vector(lat_deg[i, j + 1], lon_deg[i, j + 1])
+            seg[i, j] = _step_angle(a0, a1, a2, b0, b1, b2)
+            a0, a1, a2 = b0, b1, b2
+    return seg
 
 
 def track_arrays(result) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

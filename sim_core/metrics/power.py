@@ -33,6 +33,11 @@ the sun is up, load_night_w otherwise) and the margin; per night (local noon to 
 battery energy needed to get through it, the maximum drawdown of the cumulative energy
 balance. Only complete local sols / nights (>= 98 % of a sol of alive samples) enter the
 statistics. Energies are in Wh of real time (1 h = 3600 s).
+
+The functions above are numpy, for any shapes; the budget along the tracks is one compiled pass
+per block of rovers (:func:`_budget_rows`) that performs the same floating-point operations in
+the same order as those numpy forms (libm's sin, cos, acos and exp, as numpy's here), so its
+numbers are theirs bit for bit; tests/test_metrics_power.py holds the numpy form as the oracle.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ from .. import marstime
 from ..constants import SOL_S
 # the climate sampler lives with the climate; re-exported here for existing callers
 from ..environment.sampling import interpolate_climate
+from ._tracks import hold_position, local_time_unwrapped_h, np_maximum, np_mod
 from .config import PowerConfig
 from .coverage import _summary, track_arrays
 from .reachability import wilson_interval
@@ -110,8 +116,8 @@ def net_flux(z_deg, tau, albedo) -> np.ndarray:
     return _net_flux(np.asarray(z_deg, float), np.asarray(tau, float), np.asarray(albedo, float))
 
 
-@nb.vectorize(["float64(float64, float64, float64)"], cache=True)
-def _net_flux(z_deg, tau, albedo):
+@nb.njit(cache=True, inline="always")
+def _net_flux_scalar(z_deg, tau, albedo):
     # sum_ji C[j, i] (z/100)^j tau^i by Horner in both variables; compiled: it is the costliest
     # part of the budget, evaluated at every daylit track sample
     if tau != tau:
@@ -129,6 +135,11 @@ def _net_flux(z_deg, tau, albedo):
         p0 = p0 * z + r0
         p1 = p1 * z + r1
     return max((p0 + albedo * p1) * (1.0 - albedo), 0.0)
+
+
+@nb.vectorize(["float64(float64, float64, float64)"], cache=True)
+def _net_flux(z_deg, tau, albedo):
+    return _net_flux_scalar(z_deg, tau, albedo)
 
 
 def irradiance_components(ls_deg, cosz, tau, albedo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -182,10 +193,6 @@ def _ut_unwrapped_h(days: np.ndarray) -> np.ndarray:
     return 24.0 * np.asarray(marstime.mars_sol_date(days)) + np.asarray(marstime.equation_of_time_h(days))
 
 
-def _groups_stats(key: np.ndarray, vals: dict[str, np.ndarray], nkeys: int) -> dict[str, np.ndarray]:
-    return {k: np.bincount(key, weights=v, minlength=nkeys) for k, v in vals.items()}
-
-
 def _tau_description(cfg: PowerConfig, climate) -> str:
     if cfg.tau_source == "climate" and climate is not None:
         return f"climate: {getattr(climate, 'name', '')}"
@@ -196,14 +203,14 @@ def _tau_description(cfg: PowerConfig, climate) -> str:
 _POWER_PER_ROVER = ("rover_index", "tau_sum", "tau_cnt", "peak_w")
 
 
-def power_partial(result, cfg: PowerConfig | None = None, climate=None, chunk: int = 16) -> dict:
+def power_partial(result, cfg: PowerConfig | None = None, climate=None, chunk: int = 64) -> dict:
     """The rover-local part of the power budget of the rovers of ``result`` (a run or one chunk
     of it): per rover-sol energies, per-night battery needs and per-rover dust-opacity sums, all
     keyed by the global rover index. Every number depends on one rover's track only, so
     :func:`merge_power` of the partials of disjoint rover sets equals the partial of their union
     exactly; :func:`power_summary` turns it into the budget. Rovers are processed in blocks of
-    ``chunk`` to bound memory (small blocks: their temporaries reuse the same pages, ~10 % less
-    time than 128 on the default run; the numbers do not depend on it)."""
+    ``chunk`` to bound memory (five (chunk, samples) float arrays; the numbers do not depend on
+    it)."""
     cfg = cfg if cfg is not None else result.params.metrics.power
     t, lat, lon, alive = track_arrays(result)
     n, m = lat.shape
@@ -248,7 +255,7 @@ def merge_power(parts: list[dict]) -> dict:
     return out
 
 
-def power_metrics(result, cfg: PowerConfig | None = None, climate=None, chunk: int = 16) -> dict:
+def power_metrics(result, cfg: PowerConfig | None = None, climate=None, chunk: int = 64) -> dict:
     """Power budget of every rover along its track (module docstring); ``climate`` supplies the
     dust opacity (else ``cfg.tau_fixed``)."""
     cfg = cfg if cfg is not None else result.params.metrics.power
@@ -324,79 +331,170 @@ def power_summary(part: dict, cfg: PowerConfig, tau_source: str) -> dict:
 
 def _budget_chunk(lat, lon, alive, prop_j, t, ut_unw, ls, ut, cfg: PowerConfig, climate) -> dict:
     """Per rover-sol energies and per-night battery needs of a block of rovers (local indices);
-    ``ut_unw``: :func:`_ut_unwrapped_h` of the samples' times."""
+    ``ut_unw``: :func:`_ut_unwrapped_h` of the samples' times. Functions of time alone are numpy
+    arrays here; every per-sample step is one compiled pass (:func:`_budget_rows`)."""
     n, m = lat.shape
     dt = float(t[1] - t[0])
+    alive = np.ascontiguousarray(alive, dtype=np.bool_)
     # after a rover's end of life hold its last position (masked out of every sum below)
-    latf = np.nan_to_num(_ffill(np.where(alive, lat, np.nan)))
-    lonf = np.nan_to_num(_ffill(np.where(alive, lon, np.nan)))
-    # unwrap longitude along each track (forward fill after death keeps it finite)
-    lon_unw = np.degrees(np.unwrap(np.radians(lonf), axis=1))
-    ltst = np.mod(ut[None, :] + lonf / 15.0, 24.0)
-    cosz = cos_zenith(ls[None, :], latf, ltst)
+    latf, lonf = hold_position(np.ascontiguousarray(lat, dtype=np.float64),
+                               np.ascontiguousarray(lon, dtype=np.float64), alive)
     if climate is not None:
         tau = interpolate_climate(climate.dust_opacity, climate, ls[None, :], ut[None, :], latf, lonf)
     else:
         tau = np.full((n, m), cfg.tau_fixed)
-    gh, gb, gdh = irradiance_components(ls[None, :], cosz, tau, cfg.albedo)
-    geff = cell_irradiance(gh, gb, gdh, cfg.albedo, cfg.orientation)
-    sols_since = t / SOL_S
-    dust = (1.0 - cfg.dust_degradation_per_sol) ** sols_since
-    p_w = cfg.cell_efficiency * cfg.loss_factor * cfg.panel_area_m2 * geff * dust[None, :]
-    p_w = np.where(alive, p_w, 0.0)
-    # self-propulsion energy (guidance) is charged as a constant extra load over the rover's life
+    d = np.radians(declination_deg(ls))
+    # the cells' combined factor in the order the budget has always multiplied it
+    k_w = cfg.cell_efficiency * cfg.loss_factor * cfg.panel_area_m2
+    dust = (1.0 - cfg.dust_degradation_per_sol) ** (t / SOL_S)
+    orient = {"horizontal": 0, "sphere": 1, "tumbling_flat": 1}.get(cfg.orientation)
+    if orient is None:
+        raise ValueError(f"unknown orientation {cfg.orientation!r}")
     life_s = np.maximum(alive.sum(axis=1) * dt, dt)
-    prop_w = np.nan_to_num(prop_j / life_s)
-    load = np.where(alive, np.where(cosz > 0, cfg.load_day_w, cfg.load_night_w) + prop_w[:, None], 0.0)
-    e_gen = p_w * dt / 3600.0  # Wh per sample
-    e_load = load * dt / 3600.0
-    net = e_gen - e_load
-
-    lt_unw = ut_unw[None, :] + lon_unw / 15.0
-    first = np.argmax(alive, axis=1)
-    base_sol = np.floor(lt_unw[np.arange(n), first] / 24.0)
-    sol = (np.floor(lt_unw / 24.0) - base_sol[:, None]).astype(np.int64)
-    night = (np.floor((lt_unw - 12.0) / 24.0) - base_sol[:, None]).astype(np.int64) + 1
+    prop_w = np.nan_to_num(np.asarray(prop_j, float) / life_s)
     full = int(math.floor(0.98 * SOL_S / dt))
-
-    # per rover-sol sums
-    nsol = int(sol.max()) + 2
-    key = (np.arange(n)[:, None] * nsol + np.clip(sol, 0, nsol - 1))[alive]
-    g = _groups_stats(key, {"gen": e_gen[alive], "load": e_load[alive], "cnt": np.ones(key.size)}, n * nsol)
-    complete = g["cnt"] >= full
-    rs_gen, rs_load = g["gen"][complete], g["load"][complete]
-    rs_rover = np.nonzero(complete)[0] // nsol
-    rs_sol = np.nonzero(complete)[0] % nsol
-
-    # battery per night: max drawdown of the cumulative balance within each noon-to-noon window
-    nn = int(night.max()) + 2
-    nkey = np.clip(night, 0, nn - 1)
-    c = np.cumsum(np.where(alive, net, 0.0), axis=1)
-    span = np.abs(c).max(axis=1, keepdims=True) * 4 + 1.0  # per rover: results depend on its row only
-    shifted = c + nkey * span
-    # value of c just before each window starts (per element): c at the window start minus its net
-    start_mask = np.concatenate([np.ones((n, 1), bool), nkey[:, 1:] != nkey[:, :-1]], axis=1)
-    before = np.where(start_mask, c - net, np.nan)
-    before = _ffill(before)
-    runmax = np.maximum(np.maximum.accumulate(shifted, axis=1) - nkey * span, before)
-    drawdown = np.where(alive, runmax - c, 0.0)
-    bkey = (np.arange(n)[:, None] * nn + nkey)[alive]
-    bmax = np.zeros(n * nn)
-    np.maximum.at(bmax, bkey, drawdown[alive])
-    bcnt = np.bincount(bkey, minlength=n * nn)
-    bcomplete = bcnt >= full
-    battery = bmax[bcomplete]
-    b_rover = np.nonzero(bcomplete)[0] // nn
-
+    (rs_gen, rs_load, rs_rover, rs_sol, battery, b_rover, peak_w, tau_cnt) = _budget_rows(
+        latf, lonf, alive, np.ascontiguousarray(tau, dtype=np.float64), np.ascontiguousarray(ut, dtype=np.float64),
+        local_time_unwrapped_h(lonf, np.ascontiguousarray(ut_unw, dtype=np.float64)), np.sin(d), np.cos(d), toa_flux(ls), dust, prop_w,
+        float(cfg.albedo), orient, float(k_w), float(cfg.load_day_w), float(cfg.load_night_w), dt, full)
     return {"rs_gen": rs_gen, "rs_load": rs_load, "rs_rover": rs_rover, "rs_sol": rs_sol,
             "battery": battery, "b_rover": b_rover,
             # per rover, so that totals over rovers do not depend on how rovers were split
-            "tau_sum": np.where(alive, tau, 0.0).sum(axis=1), "tau_cnt": alive.sum(axis=1).astype(np.int64),
-            "peak_w": np.where(alive, p_w, -np.inf).max(axis=1)}
+            "tau_sum": np.where(alive, tau, 0.0).sum(axis=1), "tau_cnt": tau_cnt, "peak_w": peak_w}
 
 
-def _ffill(a: np.ndarray) -> np.ndarray:
-    """Forward-fill NaNs along axis 1 (leading NaNs stay NaN)."""
-    idx = np.where(np.isfinite(a), np.arange(a.shape[1])[None, :], 0)
-    np.maximum.accumulate(idx, axis=1, out=idx)
-    return np.take_along_axis(a, idx, axis=1)
+@nb.njit(cache=True, nogil=True)
+def _budget_rows(latf, lonf, alive, tau, ut, lt_unw, sin_d, cos_d, gob, dust, prop_w, albedo, orient, k_w,
+                 load_day_w, load_night_w, dt, full):
+    """The per-sample part of :func:`_budget_chunk`, rover by rover (module docstring); ``lt_unw``:
+    :func:`~._tracks.local_time_unwrapped_h` of the held track. The same operations in the same
+    order as the numpy expressions it replaced, so the numbers are identical bit for bit
+    (tests/test_metrics_power.py compares it with that numpy form)."""
+    n, m = latf.shape
+    deg = np.pi / 180.0
+    rad = 180.0 / np.pi
+    # pass 1: the sun's cos z at each sample, the sol and night indices' ranges
+    cosz = np.empty((n, m))
+    sol_max = 0
+    night_max = 0
+    base = np.zeros(n)
+    for i in range(n):
+        first = 0
+        for j in range(m):
+            if alive[i, j]:
+                first = j
+                break
+        for j in range(m):
+            ltst = np_mod(ut[j] + lonf[i, j] / 15.0, 24.0)
+            phi = latf[i, j] * deg
+            om = (15.0 * ltst - 180.0) * deg
+            cosz[i, j] = math.sin(phi) * sin_d[j] + math.cos(phi) * cos_d[j] * math.cos(om)
+        base[i] = math.floor(lt_unw[i, first] / 24.0)
+        for j in range(m):
+            s = np.int64(math.floor(lt_unw[i, j] / 24.0) - base[i])
+            nt = np.int64(math.floor((lt_unw[i, j] - 12.0) / 24.0) - base[i]) + 1
+            sol_max = max(sol_max, s) if (i or j) else s
+            night_max = max(night_max, nt) if (i or j) else nt
+    nsol = sol_max + 2
+    nn = night_max + 2
+    rs_gen = np.empty(n * nsol)
+    rs_load = np.empty(n * nsol)
+    rs_rover = np.empty(n * nsol, np.int64)
+    rs_sol = np.empty(n * nsol, np.int64)
+    battery = np.empty(n * nn)
+    b_rover = np.empty(n * nn, np.int64)
+    peak_w = np.empty(n)
+    tau_cnt = np.zeros(n, np.int64)
+    gen = np.empty(nsol)
+    load = np.empty(nsol)
+    cnt = np.empty(nsol)
+    bmax = np.empty(nn)
+    bcnt = np.empty(nn, np.int64)
+    net = np.empty(m)
+    zen = np.empty(m)
+    nf = np.empty(m)
+    c = np.empty(m)
+    nkey = np.empty(m, np.int64)
+    n_rs = 0
+    n_b = 0
+    for i in range(n):
+        gen[:] = 0.0
+        load[:] = 0.0
+        cnt[:] = 0.0
+        peak = -np.inf
+        cum = 0.0
+        for j in range(m):
+            zen[j] = math.acos(min(cosz[i, j], 1.0)) * rad if cosz[i, j] > 0.0 else 0.0
+        for j in range(m):  # no calls in this loop: the polynomial runs in SIMD lanes
+            nf[j] = _net_flux_scalar(zen[j], tau[i, j], albedo)
+        for j in range(m):
+            cz = cosz[i, j]
+            if cz > 0.0:
+                cc = min(cz, 1.0)
+                gh = gob[j] * cc * nf[j] / (1.0 - albedo)
+                tu = tau[i, j]
+                tu = tu if (tu >= 0.0 or tu != tu) else 0.0
+                gb = gob[j] * math.exp(-tu / cc)
+                gdh = np_maximum(gh - gb * cc, 0.0)
+            else:
+                gh = 0.0
+                gb = 0.0
+                gdh = 0.0
+            if orient == 0:
+                geff = gh
+            else:
+                geff = 0.25 * gb + 0.5 * gdh + (0.5 * albedo) * gh
+            a = alive[i, j]
+            pw = k_w * geff * dust[j] if a else 0.0
+            ld = ((load_day_w if cz > 0.0 else load_night_w) + prop_w[i]) if a else 0.0
+            e_gen = pw * dt / 3600.0
+            e_load = ld * dt / 3600.0
+            net[j] = e_gen - e_load
+            if a:
+                tau_cnt[i] += 1
+                peak = np_maximum(peak, pw)
+                s = np.int64(math.floor(lt_unw[i, j] / 24.0) - base[i])
+                s = min(max(s, 0), nsol - 1)
+                gen[s] += e_gen
+                load[s] += e_load
+                cnt[s] += 1.0
+            cum += net[j] if a else 0.0
+            c[j] = cum
+            nt = np.int64(math.floor((lt_unw[i, j] - 12.0) / 24.0) - base[i]) + 1
+            nkey[j] = min(max(nt, 0), nn - 1)
+        peak_w[i] = peak
+        for s in range(nsol):
+            if cnt[s] >= full:
+                rs_gen[n_rs] = gen[s]
+                rs_load[n_rs] = load[s]
+                rs_rover[n_rs] = i
+                rs_sol[n_rs] = s
+                n_rs += 1
+        # battery per night: maximum drawdown of the cumulative balance in each noon-to-noon
+        # window, with the running maximum taken on c shifted by window (the numpy form)
+        cmax = -np.inf
+        for j in range(m):
+            cmax = np_maximum(cmax, abs(c[j]))
+        span = cmax * 4 + 1.0
+        bmax[:] = 0.0
+        bcnt[:] = 0
+        runacc = -np.inf
+        before = c[0] - net[0]  # the value before each window, carried forward (numpy's ffill)
+        for j in range(m):
+            shifted = c[j] + nkey[j] * span
+            runacc = shifted if j == 0 else np_maximum(runacc, shifted)
+            if j > 0 and nkey[j] != nkey[j - 1]:
+                b = c[j] - net[j]
+                if np.isfinite(b):
+                    before = b
+            runmax = np_maximum(runacc - nkey[j] * span, before)
+            if alive[i, j]:
+                bmax[nkey[j]] = np_maximum(bmax[nkey[j]], runmax - c[j])
+                bcnt[nkey[j]] += 1
+        for k in range(nn):
+            if bcnt[k] >= full:
+                battery[n_b] = bmax[k]
+                b_rover[n_b] = i
+                n_b += 1
+    return (rs_gen[:n_rs].copy(), rs_load[:n_rs].copy(), rs_rover[:n_rs].copy(), rs_sol[:n_rs].copy(),
+            battery[:n_b].copy(), b_rover[:n_b].copy(), peak_w, tau_cnt)

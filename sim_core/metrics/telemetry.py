@@ -29,7 +29,8 @@ import numpy as np
 
 from .. import marstime
 from .config import NetworkConfig, TelemetryConfig
-from .coverage import _summary, great_circle_distance_rad, latlon_to_vec, track_arrays, unit_vectors_and_steps
+from ._tracks import hold_position, local_time_unwrapped_h
+from .coverage import _summary, great_circle_distance_rad, latlon_to_vec, step_angles, track_arrays
 
 __all__ = ["telemetry_metrics", "telemetry_partial", "merge_telemetry", "telemetry_summary", "nearest_relay_km",
            "pass_counts"]
@@ -106,16 +107,12 @@ def _telemetry_chunk(lat, lon, alive, t, ut_unw, cfg: TelemetryConfig, relays, R
     dt = float(t[1] - t[0]) if m > 1 else 0.0
     ds = np.zeros((n, m))
     if m > 1:
-        ds[:, 1:] = np.nan_to_num(unit_vectors_and_steps(lat, lon)[1]) * R
+        ds[:, 1:] = np.nan_to_num(step_angles(lat, lon)) * R
     step_alive = alive.copy()
     step_alive[:, 0] = False  # interval k needs samples k-1 and k
     gen = np.where(step_alive, cfg.data_rate_bits_per_hour * dt / 3600.0 + cfg.data_per_km_bits * ds / 1e3, 0.0)
     # local solar time, unwrapped along each track (longitude held after death)
-    lonf = np.where(alive, lon, np.nan)
-    idx = np.where(np.isfinite(lonf), np.arange(m)[None, :], 0)
-    np.maximum.accumulate(idx, axis=1, out=idx)
-    lonf = np.nan_to_num(np.take_along_axis(lonf, idx, axis=1))
-    lt_unw = ut_unw[None, :] + np.degrees(np.unwrap(np.radians(lonf), axis=1)) / 15.0
+    lt_unw = local_time_unwrapped_h(hold_position(lat, lon, alive)[1], ut_unw)
     cap = pass_counts(lt_unw, cfg.orbiter_passes_per_sol, cfg.first_pass_ltst_h) * cfg.bits_per_pass
     relay_d = nearest_relay_km(lat, lon, relays, R)
     in_range = np.isfinite(relay_d) & (relay_d <= cfg.relay_range_km)
