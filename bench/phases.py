@@ -6,10 +6,10 @@
     python bench/phases.py --set mission.n_rovers=1000
 
 Each repeat is a fresh process (start-up is one of the phases): load = terrain and climate
-(``build_environment``), warm = the CLI's kernel warm-up (a load when numba's cache holds it),
-kernel = ``simulate``, tracks = trajectories.nc + tracks.geojson, metrics = the mission metrics
-(per-rover partials and the final summaries, network included), products = maps, stats.json and
-plots. Peak memory is the process's maximum resident set size. Wall times and, in brackets, the
+(``build_environment``), warm = the CLI's warm-up of the kernel and the metrics code (loads when
+numba's cache holds them), kernel = ``simulate``, tracks = trajectories.nc + tracks.geojson,
+metrics = the mission metrics (per-rover partials and the final summaries, network included),
+products = maps, stats.json and plots. Peak memory is the process's maximum resident set size. Wall times and, in brackets, the
 CPU time of the process (user + system; on a loaded machine it varies less than the wall time).
 """
 
@@ -42,7 +42,7 @@ def _child(out_dir: str, sets: list[str]) -> dict:
         res[name] = (now[0] - start[0], now[1] - start[1])
         return now
 
-    from sim_core.cli import _warm_kernel
+    from sim_core import cli
     from sim_core.environment.build import build_environment
     from sim_core.montecarlo import simulate
     from sim_core.params import load_params
@@ -55,7 +55,9 @@ def _child(out_dir: str, sets: list[str]) -> dict:
     env = build_environment(p.environment, p.rover.radius_m)
     env[1].checksum()  # provenance: part of loading
     t = done("load", t)
-    _warm_kernel(p, env)
+    cli._warm_kernel(p, env)
+    if hasattr(cli, "_warm_metrics"):  # a tree compared with --compare may predate it
+        cli._warm_metrics(p, env)
     t = done("warm", t)
     result = simulate(p, environment=env)
     t = done("kernel", t)

@@ -70,6 +70,25 @@ def _warm_kernel(params, env) -> None:
     simulate_chunk(tiny, 0, 1, environment=env)
 
 
+def _warm_metrics(params, env) -> None:
+    """Load the mission metrics' compiled code and libraries (scipy, the climate field the power
+    budget samples) on a one-rover run of a few output steps, as a service worker does at start,
+    so the metrics phase measures the metrics only (~0.4 s of loading in a fresh process)."""
+    import dataclasses
+
+    from .constants import SOL_S
+    from .metrics.mission import mission_metrics
+    from .montecarlo import simulate_chunk
+
+    if not params.metrics.enabled:
+        return
+    n = params.numerics
+    tiny = dataclasses.replace(params, mission=dataclasses.replace(
+        params.mission, n_rovers=1, duration_sols=4 * n.dt_s / SOL_S),
+        numerics=dataclasses.replace(n, integrator="semi_implicit", output_interval_s=n.dt_s))
+    mission_metrics(simulate_chunk(tiny, 0, 1, environment=env), env[1])
+
+
 def _euler_step_limit_s(params, climate) -> float:
     """Largest stable explicit-Euler step 2 m / (rho A c_D |dv|) [s] for the densest air of the
     climate and its 95th-percentile wind (a rover at rest meeting that wind): the linearised
@@ -146,6 +165,7 @@ def _simulate(args) -> int:
     label = "loading the compiled kernel" if _kernel_cached() else "compiling the kernel (first run only)"
     with _phase(label):
         _warm_kernel(params, env)
+        _warm_metrics(params, env)
     if sum(propagate_swarm_from.stats.cache_misses.values()):
         print("  (compiled once; later runs load it from the cache)", file=sys.stderr)
     report = None

@@ -173,6 +173,13 @@ def test_compiled_disc_query_is_healpy_disc_by_disc(nside, radius):
     t = np.sort(rng.uniform(0, 100, v.shape[0]))
     a, b = path_pixels(v, t, nside, radius), _ref_rover_pixels(v, t, nside, radius)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    # a path of discs a quarter radius apart (most pixels met again by the next disc), with times
+    # in order, with ties and out of order
+    lat, lon = np.radians(30.0 + np.cumsum(rng.normal(0, 0.1, 400)) * radius), np.cumsum(np.full(400, 0.25 * radius))
+    path = np.c_[np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)]
+    for times in (np.arange(400.0), np.repeat(np.arange(200.0), 2), rng.permutation(400).astype(float)):
+        a, b = path_pixels(path, times, nside, radius), _ref_rover_pixels(path, times, nside, radius)
+        assert a[0].size > 0 and np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
 
 
 def _track_kwargs(n, m, seed):

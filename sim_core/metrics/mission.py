@@ -33,6 +33,8 @@ def to_jsonable(x: Any) -> Any:
     if isinstance(x, dict):
         return {str(k): to_jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
+        if all(type(v) is float for v in x):  # the per-rover and per-snapshot lists: no call per value
+            return [v if math.isfinite(v) else None for v in x]
         return [to_jsonable(v) for v in x]
     if isinstance(x, np.ndarray):
         return to_jsonable(x.tolist())
