@@ -28,9 +28,9 @@ import numba as nb
 import numpy as np
 
 from .. import marstime
-from .config import NetworkConfig, TelemetryConfig
 from ._tracks import hold_position, local_time_unwrapped_h
-from .coverage import _summary, great_circle_distance_rad, latlon_to_vec, step_angles, track_arrays
+from .config import NetworkConfig, TelemetryConfig
+from .coverage import _summary, latlon_to_vec, step_angles, track_arrays
 
 __all__ = ["telemetry_metrics", "telemetry_partial", "merge_telemetry", "telemetry_summary", "nearest_relay_km",
            "pass_counts"]
