@@ -3,7 +3,10 @@
 - host A (.1): Redis with a password + the API (uvicorn)
 - host B (.2): an S3-compatible endpoint (moto's server mode)
 - hosts C and D (.3, .4): one worker each (`tumbleweed worker --redis ... --artifacts s3://...`),
-  each in its own empty private temp dir (HOME, TMPDIR, numba cache, cwd): no path shared with A or B
+  each in its own empty private temp dir (HOME, TMPDIR, numba cache, cwd): no path shared with A or B.
+  D compiles for another CPU: the generic x86-64 (or other baseline) target (``NUMBA_CPU_NAME=generic``:
+  2-wide vectors, no FMA, where C uses this machine's), so every identity check below also says
+  that worker hosts with different vector units give the same numbers
 
 The test process (root namespace, .254 on the bridge) talks to the API on A only. Addresses are in a
 documentation range (RFC 5737 TEST-NET-2/3/1, whichever this machine does not route); everything is
@@ -188,9 +191,9 @@ def cluster():
         a.start("api", [sys.executable, "-m", "uvicorn", "service.main:app", "--host", IP["a"], "--port", "8000",
                         "--log-level", "warning"], a.env(**common, TUMBLEWEED_API_KEY="mh-key"))
         tw = str(Path(sys.executable).parent / "tumbleweed")
-        for h in (c, d):
+        for h, cpu in ((c, {}), (d, {"NUMBA_CPU_NAME": "generic"})):
             h.start("worker", [tw, "worker", "--redis", REDIS_URL, "--artifacts", S3_URL, "-c", "1",
-                               "--name", f"w{h.name}@host{h.name}"], h.env(**AWS))
+                               "--name", f"w{h.name}@host{h.name}"], h.env(**AWS, **cpu))
         _wait(lambda: httpx.get(API + "/healthz", timeout=2).status_code == 200, 60, "API on A", [a])
         # an empty numba cache: each worker compiles the SIMD kernel (~2 min, both hosts at once on 2 cores)
         for h in (c, d):
