@@ -22,9 +22,10 @@ Behaviour shared by every call:
 * **Idempotency**: every ``POST /v1/runs`` and ``POST /v1/studies`` carries an ``Idempotency-Key``
   (a uuid4 per logical call, the same on each of its retries), so a retry after a lost response
   returns the first run or study instead of starting a second one.
-* **Waiting** for a run long-polls ``GET /v1/runs/{id}?wait_s=``: the server answers as soon as the
-  run ends. Studies are polled. ``timeout`` bounds the whole wait [s]; :class:`WaitTimeout` leaves
-  the job running on the service.
+* **Waiting** for a run or a study long-polls ``GET /v1/runs/{id}?wait_s=`` or
+  ``GET /v1/studies/{id}?wait_s=``: the server answers as soon as the job ends (a study's progress
+  comes every ``poll``). ``timeout`` bounds the whole wait [s]; :class:`WaitTimeout` leaves the job
+  running on the service.
 * **Errors** are :class:`ServiceError` (``.status``, ``.problem``: the RFC 9457 body as
   ``service.models.Problem`` with its ``errors`` list, ``.body``: the raw JSON with its extension
   members); ``str()`` names the fields. :class:`ServiceUnreachable` when no answer came,
@@ -398,14 +399,17 @@ class _Core:
                                            headers={"Idempotency-Key": str(uuid.uuid4())})
         return StudyStatus.model_validate_json(resp.content)
 
-    def _op_study_status(self, study, deadline: float | None = None) -> _Op[Any]:
+    def _op_study_status(self, study, deadline: float | None = None, wait_s: float = 0.0) -> _Op[Any]:
         StudyStatus, _ = _study_models()
-        resp = yield from self._op_request("GET", f"/v1/studies/{_run_id(study)}", deadline=deadline)
+        wait_s = max(0.0, min(float(wait_s), _MAX_WAIT_S))
+        resp = yield from self._op_request("GET", f"/v1/studies/{_run_id(study)}",
+                                           params={"wait_s": f"{wait_s:g}"} if wait_s > 0 else None,
+                                           timeout=self.timeout + wait_s, deadline=deadline)
         return StudyStatus.model_validate_json(resp.content)
 
     def _op_study_wait(self, study, timeout: float | None, on_progress, poll: float | None) -> _Op[Any]:
         StudyStatus, _ = _study_models()
-        poll = 1.0 if poll is None else float(poll)  # GET /v1/studies/{id} has no long poll: polled
+        poll = 1.0 if poll is None else float(poll)
         deadline = None if timeout is None else time.monotonic() + float(timeout)
         st = study if isinstance(study, StudyStatus) else (yield from self._op_study_status(study))
         while True:
@@ -416,8 +420,13 @@ class _Core:
             left = None if deadline is None else deadline - time.monotonic()
             if left is not None and left <= 0:
                 raise WaitTimeout(st, float(timeout))
-            yield _Sleep(poll if left is None else min(poll, left))
-            st = yield from self._op_study_status(st.id, deadline)
+            # long poll: the end is seen at once, progress every ``poll``; a server that answers
+            # a running study early (one without the long poll) is not polled faster than ``poll``
+            wait = poll if left is None else min(poll, left)
+            t0 = time.monotonic()
+            st = yield from self._op_study_status(st.id, deadline, wait)
+            if st.status not in TERMINAL and time.monotonic() - t0 < 0.5 * wait:
+                yield _Sleep(wait - (time.monotonic() - t0))
 
     def _op_study_result(self, study) -> _Op[Any]:
         _, StudyResult = _study_models()

@@ -183,6 +183,11 @@ def test_study_returns_the_table(base_url, tmp_path):
         got = tw.download(res, "table.csv", tmp_path)
         assert got.read_bytes() == httpx.get(f"{base_url}/v1/studies/{res.id}/artifacts/table.csv").content
         assert got.read_text().count("\n") >= 5  # header + 4 cases
+        # waiting long-polls: the end comes at once, not at the next of 30-s polls
+        st = tw.study({**spec, "base": {**spec["base"], "seed": 5}}, wait=False)
+        t0 = time.monotonic()
+        assert tw.wait_study(st, poll=30).status == "succeeded"
+        assert time.monotonic() - t0 < 25
 
 
 # ---------------------------------------------------------------------------------------- idempotency

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import io
 import time
 
@@ -24,10 +25,9 @@ def _problem(resp, status):
 def _wait(client, location, timeout=90):
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
-        s = client.get(location).json()
+        s = client.get(location, params={"wait_s": 5}).json()  # long poll: answers at the end
         if s["status"] in ("succeeded", "failed", "canceled"):
             return s
-        time.sleep(0.2)
     raise TimeoutError(s)
 
 
@@ -254,3 +254,17 @@ def test_cancel_right_after_submission_stays_canceled(api, api_settings):
     assert not ss.start(sid)  # the transition the tick makes is refused
     assert S.advance(ss, lambda owner: None, sid) == "done"
     assert ss.get(sid)["status"] == "canceled" and api.get(r.headers["location"]).json()["status"] == "canceled"
+
+
+def test_study_long_poll_waits_for_the_end_or_the_deadline(api):
+    r = api.post("/v1/studies", json=FACTORIAL)
+    loc = r.headers["location"]
+    t = time.monotonic()
+    s = api.get(loc, params={"wait_s": 0.6}).json()  # no worker drives it here: waits the full time
+    assert s["status"] in ("queued", "running") and 0.55 <= time.monotonic() - t < 5
+    assert api.delete(loc).json()["status"] == "canceled"
+    t = time.monotonic()
+    assert api.get(loc, params={"wait_s": 30}).json()["status"] == "canceled"
+    assert time.monotonic() - t < 2  # an ended study answers at once
+    p = _problem(api.get(loc, params={"wait_s": 61}), 422)
+    assert "wait_s" in json.dumps(p)

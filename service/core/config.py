@@ -78,7 +78,8 @@ class Settings(BaseSettings):
     run_ttl_s: int = Field(30 * 86400, ge=60, description="how long run records are kept [s] (AIP-151: ~30 days)")
     idempotency_ttl_s: int = Field(86400, ge=1, description="how long an Idempotency-Key is remembered [s]")
     retry_after_s: int = Field(2, ge=1, description="Retry-After hint on 202 responses [s]")
-    max_wait_s: float = Field(30.0, ge=0, description="longest long poll of GET /v1/runs/{id}?wait_s= [s]")
+    max_wait_s: float = Field(30.0, ge=0, description="longest long poll of GET /v1/runs/{id}?wait_s= and "
+                              "GET /v1/studies/{id}?wait_s= [s]")
     aggregate_stale_s: float = Field(60.0, gt=0, description="watchdog: re-trigger aggregation after this long [s]")
     warm_environment: bool = Field(True, description="build the default environment at worker/API start-up")
 

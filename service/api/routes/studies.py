@@ -9,6 +9,7 @@ the table are artifacts.
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import json
 import time
@@ -17,6 +18,7 @@ from datetime import datetime, timezone
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, Path as PathParam, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 
 from ...models import Problem, RunStatus, StudyBaseParameters
@@ -425,19 +427,37 @@ def list_studies(request: Request, st: StoreDep, settings: SettingsDep, _owner: 
 
 @router.get("/{study_id}", response_model=StudyStatus, summary="Study status and progress",
             responses={**problem_responses(401, 404, 422)})
-def get_study(request: Request, study_id: StudyId, st: StoreDep, queue: QueueDep, settings: SettingsDep,
-              _owner: OwnerDep):
+async def get_study(request: Request, study_id: StudyId, st: StoreDep, queue: QueueDep, settings: SettingsDep,
+                    _owner: OwnerDep,
+                    wait_s: Annotated[float, Query(ge=0, le=60, description="long poll: answer as soon as the study "
+                                                   "has ended, at the latest after wait_s [s] (capped by the "
+                                                   "server's max_wait_s); 0 answers at once")] = 0.0):
+    """Status and progress of a study. With ``wait_s`` a client learns of the end at once, not at
+    its next poll (one cheap status read every 50 ms on the server, as for runs)."""
     ss = _ss(st, settings)
-    rec = ss.get(study_id)
+    rec = await run_in_threadpool(ss.get, study_id)
     if rec is None:
         raise _not_found(study_id)
+    deadline = time.monotonic() + min(wait_s, settings.max_wait_s)
+    if rec["status"] not in S.STUDY_TERMINAL and time.monotonic() < deadline:
+        key = ss.key(study_id)
+        while time.monotonic() < deadline:
+            await asyncio.sleep(min(0.05, max(deadline - time.monotonic(), 0.0)))
+            if await run_in_threadpool(st.r.hget, key, "status") in S.STUDY_TERMINAL:
+                break
+        rec = await run_in_threadpool(ss.get, study_id) or rec
+    await run_in_threadpool(_study_watchdog, request, st, queue, settings, ss, study_id, rec)
+    return await run_in_threadpool(_status, request, ss, rec)
+
+
+def _study_watchdog(request: Request, st, queue, settings, ss: S.StudyStore, study_id: str, rec: dict) -> None:
+    """The driver chain was lost (killed worker, lost message) when its ticks stopped: start a new one."""
     if rec["status"] not in S.STUDY_TERMINAL and time.time() - rec.get("last_tick_at", 0.0) > max(
             10 * S.TICK_S, settings.aggregate_stale_s) and not st.r.exists(ss.key(study_id, "lock")):
-        try:  # watchdog: the driver chain was lost (killed worker, lost message): start a new one
+        try:
             S.enqueue_tick(_celery(request, queue, settings), settings.queue, study_id, ss.new_tick(study_id))
         except Exception:  # noqa: BLE001 - never break a status read
             pass
-    return _status(request, ss, rec)
 
 
 @router.delete("/{study_id}", response_model=StudyStatus, summary="Cancel a study (the record is kept)",
