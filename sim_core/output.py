@@ -309,7 +309,9 @@ def write_trajectories_netcdf(
     valid = np.isfinite(lat) & np.isfinite(lon)
     n_valid = np.where(valid.any(axis=1), shape[1] - np.argmax(valid[:, ::-1], axis=1), 0)
     time2d = np.where(np.arange(shape[1]) < n_valid[:, None], t, np.nan)
-    comp = {"zlib": True, "shuffle": True, "complevel": 4}
+    # level 1: on the default run 0.49 s against level 4's 0.70-0.94 s, for a file 8 % larger
+    # (6.1 against 5.7 MB); the values are the same (lossless)
+    comp = {"zlib": True, "shuffle": True, "complevel": 1}
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
     import netCDF4
