@@ -337,8 +337,7 @@ def _budget_chunk(lat, lon, alive, prop_j, t, ut_unw, ls, ut, cfg: PowerConfig, 
     dt = float(t[1] - t[0])
     alive = np.ascontiguousarray(alive, dtype=np.bool_)
     # after a rover's end of life hold its last position (masked out of every sum below)
-    latf, lonf = hold_position(np.ascontiguousarray(lat, dtype=np.float64),
-                               np.ascontiguousarray(lon, dtype=np.float64), alive)
+    latf, lonf = hold_position(_c64(lat), _c64(lon), alive)
     if climate is not None:
         tau = interpolate_climate(climate.dust_opacity, climate, ls[None, :], ut[None, :], latf, lonf)
     else:
@@ -353,14 +352,19 @@ def _budget_chunk(lat, lon, alive, prop_j, t, ut_unw, ls, ut, cfg: PowerConfig, 
     life_s = np.maximum(alive.sum(axis=1) * dt, dt)
     prop_w = np.nan_to_num(np.asarray(prop_j, float) / life_s)
     full = int(math.floor(0.98 * SOL_S / dt))
+    lt_unw = local_time_unwrapped_h(lonf, _c64(ut_unw))
     (rs_gen, rs_load, rs_rover, rs_sol, battery, b_rover, peak_w, tau_cnt) = _budget_rows(
-        latf, lonf, alive, np.ascontiguousarray(tau, dtype=np.float64), np.ascontiguousarray(ut, dtype=np.float64),
-        local_time_unwrapped_h(lonf, np.ascontiguousarray(ut_unw, dtype=np.float64)), np.sin(d), np.cos(d), toa_flux(ls), dust, prop_w,
+        latf, lonf, alive, _c64(tau), _c64(ut), lt_unw, np.sin(d), np.cos(d), toa_flux(ls), dust, prop_w,
         float(cfg.albedo), orient, float(k_w), float(cfg.load_day_w), float(cfg.load_night_w), dt, full)
     return {"rs_gen": rs_gen, "rs_load": rs_load, "rs_rover": rs_rover, "rs_sol": rs_sol,
             "battery": battery, "b_rover": b_rover,
             # per rover, so that totals over rovers do not depend on how rovers were split
             "tau_sum": np.where(alive, tau, 0.0).sum(axis=1), "tau_cnt": tau_cnt, "peak_w": peak_w}
+
+
+def _c64(a) -> np.ndarray:
+    # the one layout the compiled passes are compiled for
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 @nb.njit(cache=True, nogil=True)
