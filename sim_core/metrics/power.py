@@ -349,17 +349,18 @@ def _budget_chunk(lat, lon, alive, prop_j, t, ut_unw, ls, ut, cfg: PowerConfig, 
     orient = {"horizontal": 0, "sphere": 1, "tumbling_flat": 1}.get(cfg.orientation)
     if orient is None:
         raise ValueError(f"unknown orientation {cfg.orientation!r}")
-    life_s = np.maximum(alive.sum(axis=1) * dt, dt)
+    n_alive = alive.sum(axis=1)
+    life_s = np.maximum(n_alive * dt, dt)
     prop_w = np.nan_to_num(np.asarray(prop_j, float) / life_s)
     full = int(math.floor(0.98 * SOL_S / dt))
     lt_unw = local_time_unwrapped_h(lonf, _c64(ut_unw))
-    (rs_gen, rs_load, rs_rover, rs_sol, battery, b_rover, peak_w, tau_cnt) = _budget_rows(
+    (rs_gen, rs_load, rs_rover, rs_sol, battery, b_rover, peak_w) = _budget_rows(
         latf, lonf, alive, _c64(tau), _c64(ut), lt_unw, np.sin(d), np.cos(d), toa_flux(ls), dust, prop_w,
         float(cfg.albedo), orient, float(k_w), float(cfg.load_day_w), float(cfg.load_night_w), dt, full)
     return {"rs_gen": rs_gen, "rs_load": rs_load, "rs_rover": rs_rover, "rs_sol": rs_sol,
             "battery": battery, "b_rover": b_rover,
             # per rover, so that totals over rovers do not depend on how rovers were split
-            "tau_sum": np.where(alive, tau, 0.0).sum(axis=1), "tau_cnt": tau_cnt, "peak_w": peak_w}
+            "tau_sum": np.where(alive, tau, 0.0).sum(axis=1), "tau_cnt": n_alive.astype(np.int64), "peak_w": peak_w}
 
 
 def _c64(a) -> np.ndarray:
@@ -408,7 +409,6 @@ def _budget_rows(latf, lonf, alive, tau, ut, lt_unw, sin_d, cos_d, gob, dust, pr
     battery = np.empty(n * nn)
     b_rover = np.empty(n * nn, np.int64)
     peak_w = np.empty(n)
-    tau_cnt = np.zeros(n, np.int64)
     gen = np.empty(nsol)
     load = np.empty(nsol)
     cnt = np.empty(nsol)
@@ -436,9 +436,7 @@ def _budget_rows(latf, lonf, alive, tau, ut, lt_unw, sin_d, cos_d, gob, dust, pr
             if cz > 0.0:
                 cc = min(cz, 1.0)
                 gh = gob[j] * cc * nf[j] / (1.0 - albedo)
-                tu = tau[i, j]
-                tu = tu if (tu >= 0.0 or tu != tu) else 0.0
-                gb = gob[j] * math.exp(-tu / cc)
+                gb = gob[j] * math.exp(-np_maximum(tau[i, j], 0.0) / cc)
                 gdh = np_maximum(gh - gb * cc, 0.0)
             else:
                 gh = 0.0
@@ -455,7 +453,6 @@ def _budget_rows(latf, lonf, alive, tau, ut, lt_unw, sin_d, cos_d, gob, dust, pr
             e_load = ld * dt / 3600.0
             net[j] = e_gen - e_load
             if a:
-                tau_cnt[i] += 1
                 peak = np_maximum(peak, pw)
                 s = np.int64(math.floor(lt_unw[i, j] / 24.0) - base[i])
                 s = min(max(s, 0), nsol - 1)
@@ -501,4 +498,4 @@ def _budget_rows(latf, lonf, alive, tau, ut, lt_unw, sin_d, cos_d, gob, dust, pr
                 b_rover[n_b] = i
                 n_b += 1
     return (rs_gen[:n_rs].copy(), rs_load[:n_rs].copy(), rs_rover[:n_rs].copy(), rs_sol[:n_rs].copy(),
-            battery[:n_b].copy(), b_rover[:n_b].copy(), peak_w, tau_cnt)
+            battery[:n_b].copy(), b_rover[:n_b].copy(), peak_w)
