@@ -9,8 +9,9 @@ Each repeat is a fresh process (start-up is one of the phases): load = terrain a
 (``build_environment``), warm = the CLI's warm-up of the kernel and the metrics code (loads when
 numba's cache holds them), kernel = ``simulate``, tracks = trajectories.nc + tracks.geojson,
 metrics = the mission metrics (per-rover partials and the final summaries, network included),
-products = maps, stats.json and plots. Peak memory is the process's maximum resident set size. Wall times and, in brackets, the
-CPU time of the process (user + system; on a loaded machine it varies less than the wall time).
+products = maps, stats.json and plots. Peak memory is the process's maximum resident set size.
+Wall times and, in brackets, the CPU time of the process (user + system; on a loaded machine it
+varies less than the wall time).
 """
 
 from __future__ import annotations

@@ -289,7 +289,7 @@ def test_batched_study_on_two_worker_hosts(cluster, api):
     assert table.status_code == 200 and table.text.count("\n") >= 5
 
 
-# long enough that a 4-s store outage and a link cut fall inside the run (8 chunks of ~1-2 s on the SIMD kernel)
+# long enough that a store outage and a link cut fall inside the run (8 chunks of a few seconds each)
 SLOW = {"mission": {"n_rovers": 32, "duration_sols": 120}, "numerics": {"dt_s": 1}}
 
 

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import secrets
+import time
 import types
 import typing
 from typing import Annotated
 
 from fastapi import Depends, Request, Security
+from fastapi.concurrency import run_in_threadpool
 from fastapi.security import APIKeyHeader
 
 from ..core.config import Settings
@@ -158,6 +161,17 @@ def claim_idempotency(st: RunStore, owner: str, key: str, new_id: str, fingerpri
         raise ProblemException(422, f"Idempotency-Key was already used with a different {what}",
                                kind="idempotency-key-reused", title="Idempotency-Key reused")
     return prior["id"]
+
+
+async def long_poll(r, key: str, terminal, wait_s: float) -> None:
+    """Hold a status read until the ``status`` field of Redis hash ``key`` is in ``terminal`` or
+    ``wait_s`` [s] have passed (one cheap field read every 50 ms): the long poll of
+    ``GET /v1/runs/{id}`` and ``GET /v1/studies/{id}`` (the caller reads the record again after)."""
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        await asyncio.sleep(min(0.05, max(deadline - time.monotonic(), 0.0)))
+        if await run_in_threadpool(r.hget, key, "status") in terminal:
+            return
 
 
 def check_study_cost(spec, design, settings: Settings) -> float:

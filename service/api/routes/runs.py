@@ -7,7 +7,6 @@ Cancellation is best-effort: a run whose last chunk is already done may still su
 
 from __future__ import annotations
 
-import asyncio
 import hashlib
 import logging
 import json
@@ -25,7 +24,7 @@ from ...artifacts import StoreUnavailable, run_key
 from ...models import TERMINAL, RunList, RunRequest, RunResult, RunStatus
 from ...store import RunStore, json_safe
 from ..downloads import artifact_response
-from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, claim_idempotency, cost_problem, require_owner
+from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, claim_idempotency, cost_problem, long_poll, require_owner
 from ..problems import ProblemException, problem_responses
 
 router = APIRouter(prefix="/runs", tags=["runs"])
@@ -354,13 +353,9 @@ async def get_run(request: Request, run_id: RunId, st: StoreDep, queue: QueueDep
     rec = await run_in_threadpool(st.get, run_id)
     if rec is None:
         raise _not_found(run_id)
-    deadline = time.monotonic() + min(wait_s, settings.max_wait_s)
-    if rec["status"] not in TERMINAL and time.monotonic() < deadline:
-        key = st.run_key(run_id)
-        while time.monotonic() < deadline:
-            await asyncio.sleep(min(0.05, max(deadline - time.monotonic(), 0.0)))
-            if await run_in_threadpool(st.r.hget, key, "status") in TERMINAL:
-                break
+    wait_s = min(wait_s, settings.max_wait_s)
+    if rec["status"] not in TERMINAL and wait_s > 0:
+        await long_poll(st.r, st.run_key(run_id), TERMINAL, wait_s)
         rec = await run_in_threadpool(st.get, run_id) or rec
     try:
         await run_in_threadpool(_watchdog, st, queue, rec, settings.aggregate_stale_s)

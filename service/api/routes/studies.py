@@ -9,7 +9,6 @@ the table are artifacts.
 
 from __future__ import annotations
 
-import asyncio
 import hashlib
 import json
 import time
@@ -25,7 +24,7 @@ from ...models import Problem, RunStatus, StudyBaseParameters
 from ... import studies as S
 from ...artifacts import StoreUnavailable, study_key
 from ..downloads import artifact_response
-from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, check_study_cost, claim_idempotency, require_owner
+from ..deps import OwnerDep, QueueDep, SettingsDep, StoreDep, check_study_cost, claim_idempotency, long_poll, require_owner
 from ..problems import ProblemException, problem_responses
 
 router = APIRouter(prefix="/studies", tags=["studies"])
@@ -438,13 +437,9 @@ async def get_study(request: Request, study_id: StudyId, st: StoreDep, queue: Qu
     rec = await run_in_threadpool(ss.get, study_id)
     if rec is None:
         raise _not_found(study_id)
-    deadline = time.monotonic() + min(wait_s, settings.max_wait_s)
-    if rec["status"] not in S.STUDY_TERMINAL and time.monotonic() < deadline:
-        key = ss.key(study_id)
-        while time.monotonic() < deadline:
-            await asyncio.sleep(min(0.05, max(deadline - time.monotonic(), 0.0)))
-            if await run_in_threadpool(st.r.hget, key, "status") in S.STUDY_TERMINAL:
-                break
+    wait_s = min(wait_s, settings.max_wait_s)
+    if rec["status"] not in S.STUDY_TERMINAL and wait_s > 0:
+        await long_poll(st.r, ss.key(study_id), S.STUDY_TERMINAL, wait_s)
         rec = await run_in_threadpool(ss.get, study_id) or rec
     await run_in_threadpool(_study_watchdog, request, st, queue, settings, ss, study_id, rec)
     return await run_in_threadpool(_status, request, ss, rec)
