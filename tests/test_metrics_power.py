@@ -2,6 +2,8 @@
 tables, daily insolation of TM-102299 Table IV), orientation factors, climate interpolation and
 closed-form budgets along tracks."""
 
+import ctypes
+import ctypes.util
 import math
 
 import numpy as np
@@ -178,9 +180,40 @@ def _ffill_ref(a):
     return np.take_along_axis(a, idx, axis=1)
 
 
+class _LibmNumpy:
+    """numpy, with the two transcendental functions that the compiled pass evaluates per track
+    sample (exp, arccos) taken from the C library, as numba's compiled code calls them. numpy's
+    own AVX-512 exp and arccos differ from libm in the last bit on a few per cent of arguments, so
+    a plain numpy oracle is exact on an AVX2 CPU only. The per-time terms (declination, the
+    top-of-atmosphere flux, the dust factor) are numpy's in the module too: they stay numpy's."""
+
+    _LIBM = ctypes.CDLL(ctypes.util.find_library("m"))
+
+    def __init__(self):
+        for name, c_name in (("exp", "exp"), ("arccos", "acos")):
+            f = getattr(self._LIBM, c_name)
+            f.restype, f.argtypes = ctypes.c_double, [ctypes.c_double]
+            u = np.frompyfunc(f, 1, 1)
+            setattr(self, name, lambda a, _u=u: np.asarray(_u(a), dtype=float)[()])
+
+    def __getattr__(self, name):  # everything else is numpy's
+        return getattr(np, name)
+
+
 def _budget_chunk_ref(lat, lon, alive, prop_j, t, ut_unw, ls, ut, cfg, climate):
     """The budget of a block of rovers in numpy, as sim_core computed it before the compiled pass
-    (the module docstring's definitions written out with the module's public functions)."""
+    (the module docstring's definitions written out with the module's public functions), with
+    libm's transcendental functions (:class:`_LibmNumpy`)."""
+    from sim_core.metrics import power
+
+    saved, power.np = power.np, _LibmNumpy()
+    try:
+        return _budget_chunk_numpy(lat, lon, alive, prop_j, t, ut_unw, ls, ut, cfg, climate)
+    finally:
+        power.np = saved
+
+
+def _budget_chunk_numpy(lat, lon, alive, prop_j, t, ut_unw, ls, ut, cfg, climate):
     from sim_core.metrics.power import cell_irradiance, irradiance_components
 
     n, m = lat.shape
