@@ -9,7 +9,7 @@ import pytest
 
 from sim_core.environment import build, cache
 from sim_core.environment.climate import reference_climate
-from sim_core.environment.grid import ClimateGrid
+from sim_core.environment.grid import KERNEL_CHANNELS, ClimateGrid
 from sim_core.environment.terrain import builtin_terrain
 from sim_core.params import SimulationParams
 
@@ -53,8 +53,46 @@ def test_cached_grid_equals_the_built_one(cache_dir):
     assert len(calls) == 2  # the direct build and the first cached_climate; the second was read
     _same(first, built)
     _same(again, built)
-    assert again.wind_east_ms.flags.writeable  # like a freshly built grid
-    assert len(list(cache_dir.glob("climate-*.bin"))) == 1
+    # laid out like a packed built grid: the kernel's channels are read-only views of the packed
+    # fields (stored once, in the file too), the fields and the other arrays writable
+    for g in (built, again):
+        fields = g.kernel_arrays()[0]
+        assert fields.flags.writeable  # one numba signature for built and cached grids
+        for name in KERNEL_CHANNELS:
+            a = getattr(g, name)
+            assert np.shares_memory(a, fields) and not a.flags.writeable, name
+        assert g.temperature_k.flags.writeable and not np.shares_memory(g.temperature_k, fields)
+    (path,) = cache_dir.glob("climate-*.bin")
+    channel = built.wind_east_ms.nbytes
+    assert path.stat().st_size < fields.nbytes + 3 * channel  # temperature, opacity, axes: no second copy
+
+
+def test_packed_grid_holds_the_kernel_channels_once():
+    """Packing swaps each channel the fields hold bit for bit for a view of them (same values,
+    the original freed); a channel the packing changed (ln rho0 clipped at zero density) keeps its
+    own array, and a write to a view is refused instead of bypassing the checksum."""
+    g = reference_climate(None, resolution_deg=30.0, n_ut=4)
+    ln = g.ln_density0.copy()
+    ln[0, 0, 0, 0] = -np.inf  # zero density: the kernel's copy is floored
+    g = g.replace(ln_density0=ln)
+    before = {n: getattr(g, n).copy() for n in KERNEL_CHANNELS}
+    originals = {n: getattr(g, n) for n in KERNEL_CHANNELS}
+    checksum = g.checksum()
+    fields = g.kernel_arrays()[0]
+    for c, name in enumerate(KERNEL_CHANNELS):
+        a = getattr(g, name)
+        assert a.shape == before[name].shape and a.dtype == np.float32
+        assert np.array_equal(a, before[name]), name
+        if name == "ln_density0":
+            assert a is originals[name] and a[0, 0, 0, 0] == -np.inf  # kept: the packed value differs
+            assert fields[0, 0, 0, 0, c] == np.float32(-1.0e4)
+        else:
+            assert a is not originals[name] and np.shares_memory(a, fields), name
+            with pytest.raises(ValueError, match="read-only"):
+                a[0, 0, 0, 0] = 1.0
+    fresh = reference_climate(None, resolution_deg=30.0, n_ut=4).replace(ln_density0=ln)
+    assert fresh.checksum() == checksum  # the swap changed no number the kernel sees
+    _same(fresh, g)
 
 
 def test_default_environment_checksum_and_data_version_unchanged(cache_dir, monkeypatch):

@@ -9,7 +9,10 @@ a change to any of them builds a new file instead of reusing a stale one.
 Every array in the file carries its SHA-256, checked on every load; a file that fails (truncated,
 altered, another format) is rebuilt, never trusted. The kernel's packed fields are stored with
 their hash, which *is* :meth:`ClimateGrid.checksum`'s input, so the checksum a run records in its
-provenance is the one computed without the cache (the validation computes it again).
+provenance is the one computed without the cache (the validation computes it again). The
+kernel's channels are stored once, in the packed fields; the grid read back holds them as views
+of those, as a packed built grid does (:class:`ClimateGrid`): 131 MB for the reference climate,
+not 224 MB (format ``TWCLIM01`` stored both).
 
 Location: ``$TUMBLEWEED_CACHE_DIR``, else ``$TUMBLEWEED_CACHE`` (the terrain and MCD caches), else
 ``$XDG_CACHE_HOME/tumbleweed``, else ``~/.cache/tumbleweed``; under ``climate/``.
@@ -28,12 +31,12 @@ from typing import Callable
 
 import numpy as np
 
-from .grid import ClimateGrid
+from .grid import KERNEL_CHANNELS, ClimateGrid, channel_views
 
 __all__ = ["env_cache_dir", "cache_enabled", "cached_climate", "climate_key", "code_version", "FORMAT"]
 
 #: File format tag (bump when the layout changes).
-FORMAT = b"TWCLIM01"
+FORMAT = b"TWCLIM02"
 _ALIGN = 64
 _ARRAYS = ("ls_deg", "ut_h", "lat_deg", "lon_deg", "wind_east_ms", "wind_north_ms", "ln_density0", "temperature_k",
            "dust_opacity", "wind_sd_east_ms", "wind_sd_north_ms", "surface_sw_flux_wm2")
@@ -84,7 +87,17 @@ def _write(path: Path, key: str, grid: ClimateGrid) -> None:
     from ..output import atomic_path
 
     fields, geo, fields_sha = grid._packed()
-    arrays = [(n, getattr(grid, n)) for n in _ARRAYS if getattr(grid, n) is not None]
+    arrays, shared = [], {}
+    views = dict(zip(KERNEL_CHANNELS, channel_views(fields)))
+    for n in _ARRAYS:
+        a = getattr(grid, n)
+        if a is None:
+            continue
+        v = views.get(n)
+        if v is not None and a.ctypes.data == v.ctypes.data and a.strides == v.strides and a.shape == v.shape:
+            shared[n] = KERNEL_CHANNELS.index(n)  # a view of the packed fields: stored once, there
+        else:
+            arrays.append((n, a))
     arrays += [("_packed_fields", fields), ("_packed_geo", geo)]
     entries, off = [], 0
     for name, a in arrays:
@@ -95,7 +108,8 @@ def _write(path: Path, key: str, grid: ClimateGrid) -> None:
         off += -(-a.nbytes // _ALIGN) * _ALIGN
     # floats as hex: exact, and inf (uniform grids) survives JSON
     meta = {"key": key, "name": grid.name, "source": grid.source, "scale_height_m": float(grid.scale_height_m).hex(),
-            "wind_factor": float(grid.wind_factor).hex(), "arrays": entries, "data_bytes": off}
+            "wind_factor": float(grid.wind_factor).hex(), "arrays": entries, "packed_channels": shared,
+            "data_bytes": off}
     head = json.dumps(meta, sort_keys=True).encode()
     pre = FORMAT + struct.pack("<Q", len(head)) + head
     pad = -len(pre) % _ALIGN
@@ -129,6 +143,9 @@ def _read(path: Path, key: str) -> ClimateGrid | None:
             return None
         arrays[e["name"]] = raw.view(np.dtype(e["dtype"])).reshape(e["shape"])
     fields, geo = arrays.pop("_packed_fields"), arrays.pop("_packed_geo")
+    views = channel_views(fields)
+    for name, c in meta["packed_channels"].items():
+        arrays[name] = views[c]
     grid = ClimateGrid(**arrays, name=meta["name"], source=meta["source"],
                        scale_height_m=float.fromhex(meta["scale_height_m"]),
                        wind_factor=float.fromhex(meta["wind_factor"]))

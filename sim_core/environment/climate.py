@@ -237,6 +237,37 @@ def reference_climate(terrain=None, *, variant: str = "climatology", resolution_
     ls = 15.0 + 30.0 * np.arange(12)
     ut = 24.0 * np.arange(n_ut) / n_ut
 
+    shape = (12, n_ut, nlat, 2 * nlat)
+    names = ("wind_east_ms", "wind_north_ms", "ln_density0", "temperature_k", "dust_opacity", "wind_sd_east_ms")
+    out = {k: np.empty(shape, np.float32) for k in names}
+    slope = None
+    if terrain is not None and terrain.constant_slope_rad is None and terrain.height_m.size > 1:
+        gx, gy = _smoothed_gradient(terrain, lat, lon, resolution_deg)
+        gmag = np.hypot(gx, gy)
+        speed = SLOPE_WIND_MAX_MS * np.tanh(gmag / np.tan(np.radians(1.0)))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ex = np.where(gmag > 0, gx / gmag, 0.0)
+            ey = np.where(gmag > 0, gy / gmag, 0.0)
+        slope = (speed, ex, ey)
+    for i in range(ls.size):  # one season at a time: the float64 temporaries stay ~3 MB, not ~35 MB each
+        for k, a in zip(names, _season_fields(ls[i:i + 1], ut, lat, lon, slope, variant, height_m)):
+            out[k][i:i + 1] = np.broadcast_to(a, (1, *shape[1:]))
+    return ClimateGrid(
+        ls_deg=ls, ut_h=ut, lat_deg=lat, lon_deg=lon,
+        wind_east_ms=out["wind_east_ms"], wind_north_ms=out["wind_north_ms"], ln_density0=out["ln_density0"],
+        temperature_k=out["temperature_k"], dust_opacity=out["dust_opacity"], scale_height_m=SCALE_HEIGHT_M,
+        wind_sd_east_ms=out["wind_sd_east_ms"], wind_sd_north_ms=out["wind_sd_east_ms"].copy(),
+        name=f"reference climate ({variant}, {resolution_deg} deg, {n_ut} UT/sol, winds at {height_m:g} m)",
+        source="sim_core analytic reference climate (not MCD)"
+        + (f"; slope winds from {terrain.name}" if terrain is not None else ""),
+    )
+
+
+def _season_fields(ls, ut, lat, lon, slope, variant, height_m):
+    """(u, v, ln rho0, T, tau, wind SD) [SI, float64, broadcastable to (season, UT, lat, lon)] of
+    the reference climate for the seasons ``ls`` [deg]; ``slope`` = (speed, e_x, e_y) of the slope
+    winds on the (lat, lon) grid or None. Elementwise in every axis, so any split of the seasons
+    gives the same numbers."""
     L = ls[:, None, None, None]
     U = ut[None, :, None, None]
     PHI = lat[None, None, :, None]
@@ -247,13 +278,8 @@ def reference_climate(terrain=None, *, variant: str = "climatology", resolution_
     decl = np.arcsin(np.sin(np.radians(OBLIQUITY_DEG)) * np.sin(ls_r))
 
     u, v, storm_sd = _circulation(PHI, ls_r, lt)
-    if terrain is not None and terrain.constant_slope_rad is None and terrain.height_m.size > 1:
-        gx, gy = _smoothed_gradient(terrain, lat, lon, resolution_deg)
-        gmag = np.hypot(gx, gy)
-        speed = SLOPE_WIND_MAX_MS * np.tanh(gmag / np.tan(np.radians(1.0)))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ex = np.where(gmag > 0, gx / gmag, 0.0)
-            ey = np.where(gmag > 0, gy / gmag, 0.0)
+    if slope is not None:
+        speed, ex, ey = slope
         diurnal = np.cos(2.0 * np.pi * (lt - 14.0) / 24.0)
         u = u + speed[None, None] * ex[None, None] * diurnal
         v = v + speed[None, None] * ey[None, None] * diurnal
@@ -263,21 +289,9 @@ def reference_climate(terrain=None, *, variant: str = "climatology", resolution_
     temp = np.maximum(145.0, 150.0 + 65.0 * np.sqrt(cz) + t_amp * np.cos(2.0 * np.pi * (lt - 15.0) / 24.0))
     p0 = _datum_pressure_pa(L)
     ln_rho0 = np.log(p0 / (R_CO2_JKGK * temp))
-    tau = np.full(temp.shape, 3.0 if variant == "dust_storm" else 0.4)
+    tau = 3.0 if variant == "dust_storm" else 0.4
     f = log_profile_factor(height_m) * (1.5 if variant == "dust_storm" else 1.0)
-    u, v = f * u, f * v
-    shape = (12, n_ut, nlat, 2 * nlat)
-    f32 = lambda a: np.ascontiguousarray(np.broadcast_to(a, shape), dtype=np.float32)  # noqa: E731
-    sd = f32(f * (QUIET_SD_MS + storm_sd))
-    return ClimateGrid(
-        ls_deg=ls, ut_h=ut, lat_deg=lat, lon_deg=lon,
-        wind_east_ms=f32(u), wind_north_ms=f32(v), ln_density0=f32(ln_rho0),
-        temperature_k=f32(temp), dust_opacity=f32(tau), scale_height_m=SCALE_HEIGHT_M,
-        wind_sd_east_ms=sd, wind_sd_north_ms=sd.copy(),
-        name=f"reference climate ({variant}, {resolution_deg} deg, {n_ut} UT/sol, winds at {height_m:g} m)",
-        source="sim_core analytic reference climate (not MCD)"
-        + (f"; slope winds from {terrain.name}" if terrain is not None else ""),
-    )
+    return f * u, f * v, ln_rho0, temp, np.float64(tau), f * (QUIET_SD_MS + storm_sd)
 
 
 def _smoothed_gradient(terrain, lat, lon, res):

@@ -17,10 +17,26 @@ import numpy as np
 
 from ..constants import SCALE_HEIGHT_M
 
-__all__ = ["ClimateGrid"]
+__all__ = ["ClimateGrid", "KERNEL_CHANNELS", "channel_views"]
 
 #: ln(density) floor used for zero density (exp of it is exactly 0.0 in float64).
 _LN_ZERO = -1.0e4
+
+
+#: The grid fields packed for the kernel, in the order of the packed array's last axis.
+KERNEL_CHANNELS = ("wind_east_ms", "wind_north_ms", "ln_density0", "wind_sd_east_ms", "wind_sd_north_ms")
+
+
+def channel_views(fields: np.ndarray, writeable: bool = False) -> list[np.ndarray]:
+    """The packed ``fields`` (lat, lon, season, UT, channel) as per-channel views in the grid's
+    (season, UT, lat, lon) order, one per :data:`KERNEL_CHANNELS` entry; read-only unless
+    ``writeable`` (they are the kernel's data: a write would bypass the grid's checksum)."""
+    views = []
+    for c in range(fields.shape[-1]):
+        v = fields[..., c].transpose(2, 3, 0, 1)
+        v.flags.writeable = writeable
+        views.append(v)
+    return views
 
 
 def _regular(x: np.ndarray, name: str) -> tuple[float, float]:
@@ -59,6 +75,11 @@ class ClimateGrid:
         setting it, sharing every array (and the packed kernel arrays) with the grid it came from:
         a study over the rover radius builds and packs the climate once, not once per case.
     name, source : description and provenance.
+
+    The kernel reads the winds, ln rho0 and wind SDs from one packed array (:meth:`kernel_arrays`,
+    built on first use). Packing stores them once: each of those fields that the packed array holds
+    bit for bit becomes a read-only view of it, in the shape above (the same values; a write,
+    which the kernel would not have seen once the grid was packed, is now refused).
     """
 
     ls_deg: np.ndarray
@@ -106,26 +127,37 @@ class ClimateGrid:
         return cached
 
     def _packed(self) -> tuple[np.ndarray, np.ndarray, str]:
-        """(fields, axis geometry, SHA-256 of fields), memoised; shared by the grids at_height makes."""
+        """(fields, axis geometry, SHA-256 of fields), memoised; shared by the grids at_height makes.
+
+        Packing makes the fields the one copy of the kernel's channels: each channel array that
+        the fields hold bit for bit becomes a read-only view of them (the original is freed with
+        its last reference), so a grid holds the winds, density and wind SDs once, not twice."""
         packed = self.__dict__.get("_packed_cache")
         if packed is None:
             fields, geo = self._pack()
-            packed = (fields, geo, hashlib.sha256(fields.tobytes()).hexdigest())
+            packed = (fields, geo, hashlib.sha256(memoryview(fields).cast("B")).hexdigest())
             object.__setattr__(self, "_packed_cache", packed)
+            for name, view in zip(KERNEL_CHANNELS, channel_views(fields)):
+                a = getattr(self, name)
+                if (a is not None and a is not view and a.dtype == view.dtype and a.shape == view.shape
+                        and np.array_equal(a.view(np.uint32), view.view(np.uint32))):
+                    object.__setattr__(self, name, view)  # frozen dataclass: the same values, stored once
         return packed
 
     def _pack(self) -> tuple[np.ndarray, np.ndarray]:
         """(fields, geo): fields (n_lat, n_lon, n_season, n_ut, 5) float32 of (u, v, ln rho0,
         sd_u, sd_v) as stored (``wind_factor`` not applied), place-major for cache locality;
         geo the 4 axis (origin, 1/step) pairs."""
-        shape = self.wind_east_ms.shape
-        sd = []
-        for a in (self.wind_sd_east_ms, self.wind_sd_north_ms):
-            sd.append(np.zeros(shape, np.float32) if a is None
-                      else np.broadcast_to(a if a.ndim == 4 else a[:, None], shape))
-        stack = np.stack([self.wind_east_ms, self.wind_north_ms,
-                          np.maximum(self.ln_density0, _LN_ZERO), sd[0], sd[1]], axis=-1)
-        fields = np.ascontiguousarray(stack.transpose(2, 3, 0, 1, 4), dtype=np.float32)
+        n_s, n_t, n_la, n_lo = self.wind_east_ms.shape
+        fields = np.empty((n_la, n_lo, n_s, n_t, len(KERNEL_CHANNELS)), np.float32)
+        for name, dst in zip(KERNEL_CHANNELS, channel_views(fields, writeable=True)):  # in place: no stacked copy
+            a = getattr(self, name)
+            if a is None:
+                dst[...] = 0.0
+            elif name == "ln_density0":
+                dst[...] = np.maximum(a, _LN_ZERO)
+            else:
+                dst[...] = a if a.ndim == 4 else a[:, None]
         geo = []
         for ax in ("ls_deg", "ut_h", "lat_deg", "lon_deg"):
             x0, dx = _regular(getattr(self, ax), ax)
