@@ -90,11 +90,14 @@ def _child(args, num) -> None:
     """One tree, one process: JIT warm-up, then timed runs; a JSON line on stdout."""
     p = from_dict({"mission": {"n_rovers": args.rovers, "lifetime": {"mean_sols": args.sols}}, "numerics": num})
     if args.env_pickle and Path(args.env_pickle).exists():
-        env = pickle.loads(Path(args.env_pickle).read_bytes())
+        env, writeable = pickle.loads(Path(args.env_pickle).read_bytes())
+        # pickling drops the read-only flag of the loaded terrain; a writable one is another numba
+        # signature, compiled again inside the measured runs (and counted in their peak RSS)
+        env[0].height_m.flags.writeable = writeable
     else:
         env = _environment(p, args)
         if args.env_pickle:
-            Path(args.env_pickle).write_bytes(pickle.dumps(env))
+            Path(args.env_pickle).write_bytes(pickle.dumps((env, env[0].height_m.flags.writeable)))
     simulate(from_dict({"mission": {"n_rovers": 2, "duration_sols": 0.01}, "numerics": num}), environment=env)
     walls, cpus, r = [], [], None
     for _ in range(args.repeat):
