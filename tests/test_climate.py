@@ -124,3 +124,23 @@ def test_uniform_climate_zero_density():
     fields, cgeom = c.kernel_arrays()
     u, v, q, su, sv = climate_sample(123.0, 7.0, -40.0, 300.0, fields, cgeom, True)
     assert (u, v) == (3.0, -1.0) and np.exp(q) == 0.0 and su == sv == 0.0
+
+
+@pytest.mark.parametrize("variant", ["climatology", "dust_storm"])
+def test_built_a_season_at_a_time_equals_all_seasons_at_once(variant):
+    """reference_climate fills its grid one season at a time (to bound its memory); the model is
+    elementwise, so all twelve seasons evaluated at once give the same bits."""
+    from sim_core.environment import climate as cl
+
+    terrain = builtin_terrain()
+    g = reference_climate(terrain, variant=variant, resolution_deg=6.0, n_ut=8)
+    slope = cl._slope_winds(terrain, g.lat_deg, g.lon_deg, 6.0)
+    assert slope is not None and np.ptp(slope[0]) > 0.5  # slope winds present
+    whole = cl._season_fields(g.ls_deg, g.ut_h, g.lat_deg, g.lon_deg, slope, variant, cl.REFERENCE_HEIGHT_M)
+    shape = g.wind_east_ms.shape
+    for name, a in zip(("wind_east_ms", "wind_north_ms", "ln_density0", "temperature_k", "dust_opacity",
+                        "wind_sd_east_ms"), whole):
+        want = np.broadcast_to(a, shape).astype(np.float32)
+        assert np.array_equal(getattr(g, name).view(np.uint32), want.view(np.uint32)), name
+    assert np.array_equal(g.wind_sd_north_ms, g.wind_sd_east_ms)
+    assert np.ptp(g.wind_east_ms) > 1.0 and np.ptp(g.ln_density0) > 0.1  # a real field, not a constant

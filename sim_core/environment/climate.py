@@ -240,15 +240,7 @@ def reference_climate(terrain=None, *, variant: str = "climatology", resolution_
     shape = (12, n_ut, nlat, 2 * nlat)
     names = ("wind_east_ms", "wind_north_ms", "ln_density0", "temperature_k", "dust_opacity", "wind_sd_east_ms")
     out = {k: np.empty(shape, np.float32) for k in names}
-    slope = None
-    if terrain is not None and terrain.constant_slope_rad is None and terrain.height_m.size > 1:
-        gx, gy = _smoothed_gradient(terrain, lat, lon, resolution_deg)
-        gmag = np.hypot(gx, gy)
-        speed = SLOPE_WIND_MAX_MS * np.tanh(gmag / np.tan(np.radians(1.0)))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ex = np.where(gmag > 0, gx / gmag, 0.0)
-            ey = np.where(gmag > 0, gy / gmag, 0.0)
-        slope = (speed, ex, ey)
+    slope = _slope_winds(terrain, lat, lon, resolution_deg)
     for i in range(ls.size):  # one season at a time: the float64 temporaries stay ~3 MB, not ~35 MB each
         for k, a in zip(names, _season_fields(ls[i:i + 1], ut, lat, lon, slope, variant, height_m)):
             out[k][i:i + 1] = np.broadcast_to(a, (1, *shape[1:]))
@@ -261,6 +253,18 @@ def reference_climate(terrain=None, *, variant: str = "climatology", resolution_
         source="sim_core analytic reference climate (not MCD)"
         + (f"; slope winds from {terrain.name}" if terrain is not None else ""),
     )
+
+
+def _slope_winds(terrain, lat, lon, res):
+    """(speed [m/s], e_x, e_y) of the slope winds on the (lat, lon) grid of spacing ``res`` [deg]:
+    up the gradient of the terrain smoothed to the grid; None without a terrain map."""
+    if terrain is None or terrain.constant_slope_rad is not None or terrain.height_m.size <= 1:
+        return None
+    gx, gy = _smoothed_gradient(terrain, lat, lon, res)
+    gmag = np.hypot(gx, gy)
+    speed = SLOPE_WIND_MAX_MS * np.tanh(gmag / np.tan(np.radians(1.0)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return speed, np.where(gmag > 0, gx / gmag, 0.0), np.where(gmag > 0, gy / gmag, 0.0)
 
 
 def _season_fields(ls, ut, lat, lon, slope, variant, height_m):
