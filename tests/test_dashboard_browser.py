@@ -96,6 +96,14 @@ def submit(base: str, body: dict, who: str = "alice") -> str:
     return r.json()["id"]
 
 
+def settled(drv, what: str = "the live page's last reload"):
+    """Wait until the page has stopped refreshing itself. A live run or study page reloads once
+    when its run ends; a reload that races a ``drv.get`` can win, and the browser stays put."""
+    from selenium.webdriver.common.by import By
+
+    wait(drv, lambda d: not d.find_elements(By.CSS_SELECTOR, "[data-reload-on-terminal]"), what=what)
+
+
 def wait_done(base: str, run_id: str, timeout: float = 120) -> dict:
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
@@ -206,6 +214,7 @@ def test_clone_with_change_and_compare_highlights_it(live_app, browser):
     wait(browser, lambda d: "/ui/runs/" in d.current_url and base not in d.current_url, what="new run page")
     clone = browser.current_url.split("/ui/runs/")[1].split("?")[0]
     wait_done(live_app, clone)
+    settled(browser)  # the clone's page reloads when it ends: let it, before going elsewhere
     browser.get(f"{live_app}/ui/compare?ids={base}&ids={clone}")
     row = wait(browser, lambda d: d.find_element(By.CSS_SELECTOR, '#compare-params tr[data-param="rover.mass_kg"]'),
                what="compare table")
