@@ -74,6 +74,33 @@ def _wait_done(base, sid, timeout=150):
     return _until(done, timeout, f"study {sid} to end")
 
 
+def _kill_inside_a_case(ss, sid, workers, timeout=60) -> tuple[int, int]:
+    """SIGKILL a pool process while it runs a case; (case, pid). A case takes ~0.1 s here, so a
+    kill can land just after its case ended (the pid then stays on a succeeded case): only a kill
+    after which the case is still submitted to the dead process counts; otherwise try again."""
+    import psutil
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert ss.status(sid) == "running", "the study ended before a kill landed inside a running case"
+        pool = {p for w in workers for p in w.children()}
+        cand = next(((i, c["pid"]) for i, c in ss.cases(sid).items()
+                     if c["status"] == "submitted" and c.get("pid") in pool), None)
+        if cand is None:
+            time.sleep(0.005)
+            continue
+        os.kill(cand[1], signal.SIGKILL)
+        try:  # dead: gone, or a zombie until its worker reaps it
+            proc = psutil.Process(cand[1])
+            _until(lambda: not proc.is_running() or proc.status() == psutil.STATUS_ZOMBIE, 10, "the kill")
+        except psutil.NoSuchProcess:
+            pass
+        c = ss.cases(sid)[cand[0]]
+        if c["status"] == "submitted" and c.get("pid") == cand[1]:
+            return cand
+    raise AssertionError(f"no pool-process kill landed inside a running case in {timeout} s")
+
+
 def test_optimisation_on_workers_survives_an_api_sigkill(worker_settings, workers, tmp_path, capsys):
     from sim_core.studies import LocalSimulationModel, parse_spec
     from sim_core.studies.optimize import Optimizer
@@ -99,11 +126,7 @@ def test_optimisation_on_workers_survives_an_api_sigkill(worker_settings, worker
         # no API at all: the workers tell the finished cases and ask the next ones themselves
         _until(lambda: _ended(ss, sid) >= at_kill + 2, 60, "evaluations while the API is down")
         # and a worker pool process killed in the middle of a case: its task is redelivered, the case reruns
-        pool = {pid for w in workers for pid in w.children()}
-        victim = _until(lambda: next(((i, c["pid"]) for i, c in ss.cases(sid).items()
-                                      if c["status"] == "submitted" and c.get("pid") in pool), None), 60,
-                        "a case running in a pool process")
-        os.kill(victim[1], signal.SIGKILL)
+        victim = _kill_inside_a_case(ss, sid, workers)
     print(f"API killed after {at_kill} evaluations, pool process {victim[1]} killed in case {victim[0]}, "
           f"{time.monotonic() - t0:.1f} s")
     with live_uvicorn(env, tmp_path / "api-2.log") as base:
