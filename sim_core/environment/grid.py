@@ -139,7 +139,7 @@ class ClimateGrid:
             object.__setattr__(self, "_packed_cache", packed)
             for name, view in zip(KERNEL_CHANNELS, channel_views(fields)):
                 a = getattr(self, name)
-                if (a is not None and a is not view and a.dtype == view.dtype and a.shape == view.shape
+                if (a is not None and a.dtype == view.dtype and a.shape == view.shape
                         and np.array_equal(a.view(np.uint32), view.view(np.uint32))):
                     object.__setattr__(self, name, view)  # frozen dataclass: the same values, stored once
         return packed
